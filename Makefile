@@ -1,0 +1,28 @@
+# Two commands on a fresh machine: `make reproduce` and `make test`.
+PYTHON ?= python3
+VENV   ?= .venv
+PRESET ?= quick
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.paperlib-installed
+
+.PHONY: reproduce test unit notebooks benchmark clean-venv
+
+$(STAMP): environment.txt pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r environment.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps -e .
+	touch $(STAMP)
+
+reproduce: $(STAMP)
+	$(BIN)/paperlib reproduce --preset $(PRESET)
+
+# Unit tests, then nbval over every notebook at the smoke preset.
+test: $(STAMP)
+	PAPERLIB_PRESET=smoke MPLBACKEND=Agg $(BIN)/python -m pytest tests notebooks \
+		--nbval-lax --nbval-current-env -p no:randomly -q
+
+benchmark: $(STAMP)
+	$(BIN)/python benchmarks/population.py
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,135 @@
+"""Replay buffers for a population: one circular buffer per run, stored as stacked tensors."""
+from __future__ import annotations
+
+from functools import cached_property
+
+import torch
+
+from .envs import Episodes
+from .rng import RunStreams
+
+
+class Windows:
+    """Sampled training windows (runs, heads, batch): start state, l actions, the state l steps on.
+
+    Fields are gathered from the buffer on first access, so a model pays only for what it reads.
+    ``actions`` holds ``max_len`` slots; slots ≥ l are -1 (no action). ``valid`` (R, H) is False
+    where a run's buffer holds no window of that length yet (its loss weight is then zero).
+    """
+
+    def __init__(self, buffer: "PopulationBuffer", start: torch.Tensor, length: torch.Tensor,
+                 max_len: int, valid: torch.Tensor):
+        self._buffer, self._slot, self.length, self.max_len, self.valid = buffer, start, length, max_len, valid
+        runs = torch.arange(buffer.runs)[:, None, None] * buffer.capacity
+        self._first = runs + start  # flat index of s_t
+        self._last = runs + (start + length[None, :, None] - 1) % buffer.capacity  # of a_{t+l-1}
+
+    def _take(self, table: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
+        rows = table.reshape(-1, *table.shape[2:]).index_select(0, flat.reshape(-1))
+        return rows.reshape(*flat.shape, *table.shape[2:])
+
+    @cached_property
+    def start(self) -> torch.Tensor:  # (R, H, B, d) s_t
+        return self._take(self._buffer.obs, self._first)
+
+    @cached_property
+    def end(self) -> torch.Tensor:  # (R, H, B, d) s_{t+l}
+        return self._take(self._buffer.next_obs, self._last)
+
+    @cached_property
+    def prev(self) -> torch.Tensor:  # (R, H, B, d) s_{t+l-1}
+        return self._take(self._buffer.obs, self._last)
+
+    @cached_property
+    def reward(self) -> torch.Tensor:  # (R, H, B) r_{t+l-1}
+        return self._take(self._buffer.rewards, self._last)
+
+    @cached_property
+    def terminal(self) -> torch.Tensor:  # (R, H, B) whether s_{t+l} is terminal
+        return self._take(self._buffer.terminal, self._last)
+
+    @cached_property
+    def actions(self) -> torch.Tensor:  # (R, H, B, max_len) a_t..a_{t+l-1}, then -1
+        C = self._buffer.capacity
+        offs = torch.arange(self.max_len)
+        runs = torch.arange(self._buffer.runs)[:, None, None, None] * C
+        acts = self._take(self._buffer.actions, runs + (self._slot[..., None] + offs) % C)
+        return torch.where(offs < self.length[None, :, None, None], acts, torch.full_like(acts, -1))
+
+
+class PopulationBuffer:
+    """R circular replay buffers of transitions, each remembering how far its episode runs on.
+
+    ``steps_left[r, i]`` counts the transitions from slot i to the end of its episode, so a window
+    of l steps may start at i only if ``steps_left >= l``: windows never cross an episode boundary.
+    An overwritten episode start leaves the rest of that episode usable, since later slots of an
+    episode are always overwritten after earlier ones.
+    """
+
+    def __init__(self, runs: int, capacity: int, obs_dim: int):
+        self.runs, self.capacity, self.obs_dim = runs, capacity, obs_dim
+        self.obs = torch.zeros(runs, capacity, obs_dim)
+        self.next_obs = torch.zeros(runs, capacity, obs_dim)
+        self.actions = torch.zeros(runs, capacity, dtype=torch.int64)
+        self.rewards = torch.zeros(runs, capacity)
+        self.terminal = torch.zeros(runs, capacity, dtype=torch.bool)
+        self.steps_left = torch.zeros(runs, capacity, dtype=torch.int64)
+        self.ptr = torch.zeros(runs, dtype=torch.int64)
+        self.size = torch.zeros(runs, dtype=torch.int64)
+        self._starts: dict[tuple[int, ...], tuple[torch.Tensor, torch.Tensor]] = {}
+
+    def add(self, ep: Episodes) -> None:
+        """Append each run's episode (all runs at once)."""
+        T = ep.actions.shape[1]
+        if T > self.capacity:
+            raise ValueError(f"an episode of {T} steps does not fit a buffer of capacity {self.capacity}")
+        t = torch.arange(T)[None, :]
+        mask = ep.step_mask()
+        slot = (self.ptr[:, None] + t) % self.capacity
+        run = torch.arange(self.runs)[:, None].expand(-1, T)
+        r, s = run[mask], slot[mask]
+        self.obs[r, s] = ep.obs[:, :-1][mask]
+        self.next_obs[r, s] = ep.obs[:, 1:][mask]
+        self.actions[r, s] = ep.actions[mask]
+        self.rewards[r, s] = ep.rewards[mask]
+        self.terminal[r, s] = ep.terminal_step()[mask]
+        self.steps_left[r, s] = (ep.lengths[:, None] - t)[mask]
+        self.ptr = (self.ptr + ep.lengths) % self.capacity
+        self.size = torch.clamp(self.size + ep.lengths, max=self.capacity)
+        self._starts.clear()
+
+    def _valid_starts(self, lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Running count of valid window starts (R, H, C) and their total (R, H), cached until ``add``."""
+        key = tuple(lengths.tolist())
+        if key not in self._starts:
+            valid = self.occupied()[:, None, :] & (self.steps_left[:, None, :] >= lengths[None, :, None])
+            cum = valid.cumsum(-1)
+            self._starts[key] = (cum, cum[..., -1])
+        return self._starts[key]
+
+    def occupied(self) -> torch.Tensor:
+        """(R, C) True for slots holding a transition."""
+        return torch.arange(self.capacity)[None, :] < self.size[:, None]
+
+    def sample_windows(self, streams: RunStreams, key: tuple, lengths: torch.Tensor, batch: int,
+                       max_len: int | None = None) -> Windows:
+        """Sample ``batch`` windows per run and per window length, uniformly among valid starts.
+
+        ``key`` = (stream name, counters...) addresses the draw, e.g. ("critic", episode, batch).
+        """
+        lengths = torch.as_tensor(lengths, dtype=torch.int64)
+        H = lengths.numel()
+        max_len = int(lengths.max()) if max_len is None else max_len
+        cum, count = self._valid_starts(lengths)
+        u = streams.uniform(key[0], *key[1:], shape=(H, batch), dtype=torch.float64)
+        k = (u * count[..., None]).long() + 1  # the k-th valid slot, 1-based
+        start = torch.searchsorted(cum, k).clamp_(max=self.capacity - 1)  # (R, H, B)
+        return Windows(self, start, lengths, max_len, count > 0)
+
+    def state_stats(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-run mean and std of the stored states, (R, obs_dim) each (std floored at 1e-3)."""
+        w = self.occupied().float()[..., None]
+        n = w.sum(1).clamp(min=1)
+        mean = (self.obs * w).sum(1) / n
+        var = (((self.obs - mean[:, None]) ** 2) * w).sum(1) / n
+        return mean, var.sqrt().clamp(min=1e-3)

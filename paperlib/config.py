@@ -1,0 +1,287 @@
+"""Typed configuration: the paper's appendix tables as data, presets, and notebook-parameter validation."""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+PRESETS: tuple[str, ...] = ("smoke", "quick", "paper")
+DEFAULT_PRESET = "quick"
+CONTROL_ENV_IDS: tuple[str, ...] = ("CartPole-v1", "Acrobot-v1", "LunarLander-v3")
+TARGETS: tuple[str, ...] = ("delta", "absolute")
+
+
+# --------------------------------------------------------------------------------------------
+# Appendix, Table 1: hyperparameters for the control domains (one column per domain).
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ControlHyperparams:
+    """One column of the paper's Table 1 ("Hyper parameters used for control domains")."""
+
+    gamma: float
+    critic_hidden_layers: int
+    critic_hidden: int
+    critic_lrs: tuple[float, ...]  # "tuned from the list"
+    critic_batches_per_episode: int
+    critic_batch_size: int
+    actor_hidden_layers: int
+    actor_hidden: int
+    actor_lr: float
+    actor_batches_per_episode: int
+    actor_batch_size: str  # "length of episode"
+    transition_hidden_layers: int
+    transition_hidden: int
+    transition_lr: float  # "optimized for one-step model"
+    transition_batches_per_episode: int
+    transition_batch_size: int
+    reward_hidden_layers: int
+    reward_hidden: int
+    reward_lr: float
+    reward_batches_per_episode: int
+    reward_batch_size: int
+    buffer_size: int
+    target_update_episodes: int
+
+
+APPENDIX: dict[str, ControlHyperparams] = {
+    "CartPole-v1": ControlHyperparams(
+        gamma=0.9999,
+        critic_hidden_layers=1, critic_hidden=64, critic_lrs=(0.1, 0.05, 0.025, 0.01),
+        critic_batches_per_episode=20, critic_batch_size=32,
+        actor_hidden_layers=1, actor_hidden=64, actor_lr=0.005,
+        actor_batches_per_episode=1, actor_batch_size="length of episode",
+        transition_hidden_layers=1, transition_hidden=64, transition_lr=0.001,
+        transition_batches_per_episode=100, transition_batch_size=128,
+        reward_hidden_layers=1, reward_hidden=128, reward_lr=0.1,
+        reward_batches_per_episode=10, reward_batch_size=128,
+        buffer_size=8000, target_update_episodes=1,
+    ),
+    "Acrobot-v1": ControlHyperparams(
+        gamma=0.9999,
+        critic_hidden_layers=1, critic_hidden=64, critic_lrs=(0.005, 0.0025, 0.001, 0.0005),
+        critic_batches_per_episode=20, critic_batch_size=32,
+        actor_hidden_layers=1, actor_hidden=64, actor_lr=0.0005,
+        actor_batches_per_episode=1, actor_batch_size="length of episode",
+        transition_hidden_layers=1, transition_hidden=64, transition_lr=0.01,
+        transition_batches_per_episode=20, transition_batch_size=1024,
+        reward_hidden_layers=1, reward_hidden=128, reward_lr=0.1,
+        reward_batches_per_episode=10, reward_batch_size=128,
+        buffer_size=5000, target_update_episodes=1,
+    ),
+    "LunarLander-v3": ControlHyperparams(
+        gamma=0.9999,
+        critic_hidden_layers=1, critic_hidden=64, critic_lrs=(0.025, 0.01, 0.005),
+        critic_batches_per_episode=20, critic_batch_size=32,
+        actor_hidden_layers=1, actor_hidden=64, actor_lr=0.001,
+        actor_batches_per_episode=1, actor_batch_size="length of episode",
+        transition_hidden_layers=1, transition_hidden=64, transition_lr=0.001,
+        transition_batches_per_episode=100, transition_batch_size=128,
+        reward_hidden_layers=1, reward_hidden=128, reward_lr=0.00025,
+        reward_batches_per_episode=10, reward_batch_size=128,
+        buffer_size=20000, target_update_episodes=1,
+    ),
+}
+
+
+# --------------------------------------------------------------------------------------------
+# Appendix, Table 2: hyperparameters for the Atari experiments.
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class AtariHyperparams:
+    """The paper's Table 2 ("Hyperparameters for Atari Experiments")."""
+
+    batch_size: int = 4
+    down_sampling_residual_blocks: int = 4
+    up_sampling_residual_blocks: int = 4
+    residual_unit_size: int = 128
+    latent_size: int = 2048
+    final_conv_size: int = 32
+    adam_lr: float = 1e-4
+
+
+ATARI_APPENDIX = AtariHyperparams()
+
+
+# --------------------------------------------------------------------------------------------
+# Notebook parameters: declared per notebook, validated before any work starts.
+# --------------------------------------------------------------------------------------------
+class ParameterError(ValueError):
+    """A notebook or CLI parameter has a value outside what is allowed."""
+
+
+def _describe(value: Any) -> str:
+    return f"{value!r} ({type(value).__name__})"
+
+
+@dataclass(frozen=True)
+class Param:
+    """One notebook parameter: its type, what is allowed, and its help line.
+
+    ``kind`` is one of ``str``, ``int``, ``float``, ``bool``, ``list[str]``, ``list[int]``,
+    ``path``. A parameter whose value is ``None`` in the notebook takes the preset's value.
+    """
+
+    name: str
+    kind: str
+    help: str
+    choices: tuple[Any, ...] | None = None
+    minimum: float | None = None
+    nullable: bool = False  # ``None`` is a legal final value (e.g. output_dir, device)
+
+    def allowed(self) -> str:
+        parts = [self.kind]
+        if self.choices is not None:
+            parts = [f"one of {list(self.choices)}" if not self.kind.startswith("list") else
+                     f"a list of values from {list(self.choices)}"]
+        if self.minimum is not None:
+            parts.append(f">= {self.minimum:g}")
+        if self.nullable:
+            parts.append("or None")
+        return " ".join(parts)
+
+    def fail(self, value: Any, why: str = "") -> ParameterError:
+        msg = f"parameter {self.name!r} = {_describe(value)} is not allowed: expected {self.allowed()}"
+        return ParameterError(msg + (f"; {why}" if why else ""))
+
+    def check(self, value: Any) -> Any:
+        """Return the value (coerced where harmless, e.g. int -> float) or raise ParameterError."""
+        if value is None:
+            if self.nullable:
+                return None
+            raise self.fail(value, "no value given and the preset sets none")
+        if self.kind.startswith("list"):
+            if isinstance(value, str):
+                raise self.fail(value, "a list arrived as a string; with papermill pass lists "
+                                       f"as YAML: -y '{self.name}: [a, b]'")
+            if not isinstance(value, (list, tuple)):
+                raise self.fail(value)
+            item_kind = self.kind[5:-1]
+            items = [Param(self.name, item_kind, self.help, self.choices, self.minimum).check(v)
+                     for v in value]
+            if not items:
+                raise self.fail(value, "the list is empty")
+            return list(items)
+        if self.kind == "bool":
+            if not isinstance(value, bool):
+                raise self.fail(value)
+        elif self.kind == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise self.fail(value)
+        elif self.kind == "float":
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise self.fail(value)
+            value = float(value)
+        elif self.kind in ("str", "path"):
+            if not isinstance(value, (str, os.PathLike)):
+                raise self.fail(value)
+            value = str(value)
+        else:  # pragma: no cover - a programming error in a spec
+            raise TypeError(f"unknown parameter kind {self.kind!r}")
+        if self.choices is not None and value not in self.choices:
+            raise self.fail(value)
+        if self.minimum is not None and value < self.minimum:
+            raise self.fail(value)
+        return value
+
+
+COMMON_PARAMS: tuple[Param, ...] = (
+    Param("preset", "str", "size of the run; None: $PAPERLIB_PRESET, else 'quick'", PRESETS),
+    Param("seed", "int", "base seed of the reported runs", minimum=0),
+    Param("output_dir", "path", "where results go; None: outputs/<preset>/<notebook>/", nullable=True),
+)
+
+
+@dataclass(frozen=True)
+class NotebookSpec:
+    """A notebook's parameters, its presets, and the jobs `paperlib reproduce` runs for it."""
+
+    name: str  # file stem, e.g. "01_accuracy"
+    title: str
+    params: tuple[Param, ...]
+    presets: Mapping[str, Mapping[str, Any]]  # preset -> {param: value}
+    # Each job is a dict of explicit parameters plus "subdir" (may be ""); default: one job.
+    jobs: Callable[[str], Sequence[Mapping[str, Any]]] = field(default=lambda preset: [{"subdir": ""}])
+
+    def __post_init__(self) -> None:
+        names = {p.name for p in self.all_params}
+        for preset, values in self.presets.items():
+            assert preset in PRESETS, (self.name, preset)
+            unknown = set(values) - names
+            assert not unknown, f"{self.name}: preset {preset} sets unknown {sorted(unknown)}"
+
+    @property
+    def all_params(self) -> tuple[Param, ...]:
+        return COMMON_PARAMS + self.params
+
+    @property
+    def path(self) -> Path:
+        return notebooks_dir() / f"{self.name}.ipynb"
+
+    def resolve(self, given: Mapping[str, Any]) -> "Params":
+        """Validate this notebook's parameters; see :func:`resolve`."""
+        return resolve(self, given)
+
+
+@dataclass(frozen=True)
+class Params:
+    """Resolved, validated parameters of one notebook run (attribute access, read-only)."""
+
+    notebook: str
+    values: Mapping[str, Any]
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self.__dict__["values"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.values)
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{k}={v!r}" for k, v in self.values.items())
+        return f"Params({self.notebook}: {inner})"
+
+
+def repo_root() -> Path:
+    """The checkout holding this package (where notebooks/ and outputs/ live)."""
+    return Path(__file__).resolve().parents[1]
+
+
+def notebooks_dir() -> Path:
+    return repo_root() / "notebooks"
+
+
+def output_root() -> Path:
+    """$PAPERLIB_OUTPUT_ROOT, else the checkout's outputs/ folder."""
+    env = os.environ.get("PAPERLIB_OUTPUT_ROOT")
+    return Path(env) if env else repo_root() / "outputs"
+
+
+def default_preset() -> str:
+    """The preset a notebook runs at when none is given: $PAPERLIB_PRESET, else 'quick'."""
+    return os.environ.get("PAPERLIB_PRESET") or DEFAULT_PRESET
+
+
+def resolve(spec: NotebookSpec, given: Mapping[str, Any]) -> Params:
+    """Validate a notebook's parameters (e.g. its ``globals()``) against its spec.
+
+    Explicit (non-None) values override the preset; every value is checked, and the first bad
+    one raises ParameterError naming the parameter, the value and what is allowed.
+    """
+    params = {p.name: p for p in spec.all_params}
+    preset = params["preset"].check(given.get("preset") or default_preset())
+    if preset not in spec.presets:
+        raise params["preset"].fail(preset, f"notebook {spec.name} defines {sorted(spec.presets)}")
+    values: dict[str, Any] = {"preset": preset}
+    for name, param in params.items():
+        if name == "preset":
+            continue
+        value = given.get(name)
+        if value is None:
+            value = spec.presets[preset].get(name)
+        values[name] = param.check(value)
+    out = values["output_dir"]
+    values["output_dir"] = str(Path(out) if out else output_root() / preset / spec.name)
+    return Params(spec.name, values)

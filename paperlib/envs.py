@@ -1,0 +1,102 @@
+"""Control environments (gymnasium) for a population of runs, and the padded episodes they produce."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from .config import CONTROL_ENV_IDS, Param
+
+
+@dataclass
+class Episodes:
+    """One episode per run, padded to the longest: run r's steps are ``[:lengths[r]]``.
+
+    ``obs[r, t]`` is s_t for t = 0..T_r (s_{T_r} is the final observation), ``actions[r, t]`` and
+    ``rewards[r, t]`` are a_t and r_t for t < T_r, ``terminated[r]`` says whether the episode ended
+    in a terminal state (True) or was truncated by the time limit (False).
+    """
+
+    obs: torch.Tensor  # (R, T_max + 1, obs_dim) float32
+    actions: torch.Tensor  # (R, T_max) int64
+    rewards: torch.Tensor  # (R, T_max) float32
+    lengths: torch.Tensor  # (R,) int64
+    terminated: torch.Tensor  # (R,) bool
+
+    @property
+    def runs(self) -> int:
+        return self.obs.shape[0]
+
+    def step_mask(self) -> torch.Tensor:
+        """(R, T_max) True where step t exists in run r's episode."""
+        return torch.arange(self.actions.shape[1])[None, :] < self.lengths[:, None]
+
+    def terminal_step(self) -> torch.Tensor:
+        """(R, T_max) True at the last transition of an episode that terminated (not truncated)."""
+        last = torch.arange(self.actions.shape[1])[None, :] == (self.lengths[:, None] - 1)
+        return last & self.terminated[:, None]
+
+    def returns(self) -> torch.Tensor:
+        """Undiscounted return of each run's episode, (R,)."""
+        return (self.rewards * self.step_mask()).sum(1)
+
+
+def check_env_id(env_id: str) -> str:
+    return Param("env_id", "str", "control domain", CONTROL_ENV_IDS).check(env_id)
+
+
+def make_env(env_id: str) -> gym.Env:
+    return gym.make(check_env_id(env_id))
+
+
+class EnvPopulation:
+    """R independent copies of one environment, seeded per run, played one episode at a time.
+
+    Each env is reset with its run's seed once, on the first episode, and thereafter continues
+    its own random stream, as gymnasium intends. No vector-env autoreset is involved, so no
+    transition across an episode boundary is ever produced.
+    """
+
+    def __init__(self, env_id: str, seeds: Sequence[int]):
+        self.env_id = check_env_id(env_id)
+        self.envs = [gym.make(env_id) for _ in seeds]
+        self.seeds = [int(s) for s in seeds]
+        self.episodes_played = 0
+        space = self.envs[0].observation_space
+        self.obs_dim = int(np.prod(space.shape))
+        self.n_actions = int(self.envs[0].action_space.n)
+        self.max_steps = int(self.envs[0].spec.max_episode_steps)
+
+    def play(self, act: Callable[[torch.Tensor, int], torch.Tensor]) -> Episodes:
+        """Play one episode in every run; ``act(obs (R, obs_dim), t) -> actions (R,)``."""
+        R, T = len(self.envs), self.max_steps
+        obs = np.zeros((R, T + 1, self.obs_dim), dtype=np.float32)
+        actions = np.zeros((R, T), dtype=np.int64)
+        rewards = np.zeros((R, T), dtype=np.float32)
+        lengths = np.zeros(R, dtype=np.int64)
+        terminated = np.zeros(R, dtype=bool)
+        first = self.episodes_played == 0
+        for r, env in enumerate(self.envs):
+            o, _ = env.reset(seed=self.seeds[r] if first else None)
+            obs[r, 0] = o
+        active = np.ones(R, dtype=bool)
+        t = 0
+        while active.any():
+            a = act(torch.from_numpy(obs[:, t]), t).numpy()
+            for r in np.flatnonzero(active):
+                o, rew, term, trunc, _ = self.envs[r].step(int(a[r]))
+                obs[r, t + 1], actions[r, t], rewards[r, t] = o, a[r], rew
+                if term or trunc:
+                    active[r], lengths[r], terminated[r] = False, t + 1, term
+            t += 1
+        self.episodes_played += 1
+        return Episodes(torch.from_numpy(obs[:, : t + 1]), torch.from_numpy(actions[:, :t]),
+                        torch.from_numpy(rewards[:, :t]), torch.from_numpy(lengths),
+                        torch.from_numpy(terminated))
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()

@@ -1,0 +1,85 @@
+"""The accuracy experiment: the paper's protocol, determinism, and the notebook's accuracy.csv."""
+import copy
+from dataclasses import replace
+
+import pandas as pd
+import papermill
+import pytest
+import torch
+
+from conftest import run_notebook
+from paperlib import analysis
+from paperlib.config import APPENDIX, ParameterError
+from paperlib.experiments import SPEC, AccuracyConfig, AccuracyExperiment, run_accuracy
+from paperlib.rollout import prediction_errors
+
+FAST = replace(APPENDIX["CartPole-v1"], transition_batches_per_episode=5, critic_batches_per_episode=5)
+CFG = AccuracyConfig(env_id="CartPole-v1", runs=2, episodes=3, max_horizon=4, hyperparams=FAST)
+
+
+def test_models_are_measured_on_an_episode_before_they_train_on_it():
+    exp = AccuracyExperiment(CFG)
+    exp.step()
+    before = copy.deepcopy(exp.models)  # the models as they stand when episode 1 is played
+    buffer_size = exp.buffer.size.clone()
+    rec = exp.step()
+    for name, model in before.items():
+        expected = prediction_errors(model, rec.episodes, CFG.max_horizon)
+        torch.testing.assert_close(rec.errors[name].mse, expected.mse)
+        after = prediction_errors(exp.models[name], rec.episodes, CFG.max_horizon)
+        assert not torch.allclose(after.mse, expected.mse)  # training on it did change the models
+    assert torch.equal(exp.buffer.size, buffer_size + rec.episodes.lengths)
+
+
+def test_same_seed_same_numbers():
+    a, b = run_accuracy(CFG, progress=False), run_accuracy(CFG, progress=False)
+    pd.testing.assert_frame_equal(a.errors, b.errors)
+    pd.testing.assert_frame_equal(a.returns, b.returns)
+    c = run_accuracy(replace(CFG, seed=1), progress=False)
+    assert not a.returns["return"].equals(c.returns["return"])
+
+
+def test_claims_are_computed_from_the_data():
+    rows = []
+    for run in range(5):
+        for h in (1, 2, 3):
+            rows += [dict(env_id="X", run=run, episode=e, horizon=h, model=m,
+                          mse=(0.5 * h if m == "multi_step" else h ** 2 / 2) + 0.01 * run + 0.001 * e)
+                     for e in range(3) for m in ("one_step", "multi_step")]
+    claims = analysis.accuracy_claims(pd.DataFrame(rows)).set_index("claim")
+    assert claims["held"].tolist() == [True, False]  # multi-step better at h = 2, 3; tie at h = 1
+
+
+@pytest.mark.parametrize("bad,fragment", [
+    ({"env_id": "Pong-v5"}, "'env_id'"), ({"max_horizon": 0}, "'max_horizon'"),
+    ({"runs": 0}, "'runs'"), ({"preset": "fast"}, "'preset'"), ({"target": "diff"}, "'target'"),
+])
+def test_bad_parameters_fail_before_any_work(bad, fragment):
+    with pytest.raises(ParameterError, match=fragment):
+        SPEC.resolve({"preset": "smoke", **bad})
+
+
+def test_explicit_parameters_override_the_preset():
+    p = SPEC.resolve({"preset": "smoke", "runs": 7})
+    assert p.runs == 7 and p.episodes == SPEC.presets["smoke"]["episodes"]
+
+
+def test_notebook_fails_fast_on_a_bad_parameter(tmp_path):
+    with pytest.raises(papermill.PapermillExecutionError, match="ParameterError"):
+        run_notebook("01_accuracy", tmp_path, env_id="Pong-v5")
+    assert not (tmp_path / "01_accuracy" / "accuracy.csv").exists()
+
+
+def test_notebook_writes_accuracy_csv(tmp_path):
+    out = run_notebook("01_accuracy", tmp_path)
+    df = pd.read_csv(out / "accuracy.csv")
+    smoke = SPEC.presets["smoke"]
+    assert list(df.columns[:6]) == ["env_id", "run", "episode", "horizon", "model", "mse"]
+    assert set(df["model"]) == {"one_step", "multi_step"}
+    assert set(df["run"]) == set(range(smoke["runs"]))
+    assert set(df["episode"]) == set(range(1, smoke["episodes"]))  # episode 0: models have no data yet
+    assert df["horizon"].min() == 1 and df["horizon"].max() <= smoke["max_horizon"]
+    assert (df["mse"] >= 0).all() and df["mse"].notna().all()
+    assert (out / "accuracy.csv.meta.json").exists() and (out / "accuracy.png").exists()
+    claims = pd.read_csv(out / "claims.csv")
+    assert set(claims["env_id"]) == {smoke["env_id"]} and claims["held"].isin([True, False]).all()

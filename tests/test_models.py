@@ -1,0 +1,132 @@
+"""Models, buffers and rollouts: shapes, a linear system's n-step map, episode boundaries, sampling."""
+import torch
+
+from paperlib.buffers import PopulationBuffer
+from paperlib.envs import Episodes
+from paperlib.models import MultiStepModel, OneStepModel, RewardModel, TerminationModel, encode_actions
+from paperlib.rng import RunStreams
+from paperlib.rollout import prediction_errors, sample_multi_step, sample_one_step
+
+A_MAT = torch.tensor([[0.9, 0.2], [-0.2, 0.9]])
+B_MAT = torch.tensor([[0.3, -0.3], [0.1, 0.2]])  # column j: the push of action j
+
+
+def linear_episodes(runs: int, T: int, seed: int, terminal_at: float | None = None) -> Episodes:
+    """Random-action episodes of the deterministic system s' = A s + B[:, a]."""
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.zeros(runs, T + 1, 2)
+    obs[:, 0] = torch.randn(runs, 2, generator=g)
+    acts = torch.randint(0, 2, (runs, T), generator=g)
+    for t in range(T):
+        obs[:, t + 1] = obs[:, t] @ A_MAT.T + B_MAT.T[acts[:, t]]
+    return Episodes(obs, acts, obs[:, 1:, 0].clone(), torch.full((runs,), T), torch.zeros(runs, dtype=torch.bool))
+
+
+def true_n_step(s: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    for j in range(actions.shape[-1]):
+        s = s @ A_MAT.T + B_MAT.T[actions[..., j]]
+    return s
+
+
+def test_encode_actions_zero_pads_unused_slots():
+    enc = encode_actions(torch.tensor([[1, 0, -1]]), 2)
+    assert enc.tolist() == [[0, 1, 1, 0, 0, 0]]
+
+
+def test_multi_step_model_recovers_the_n_step_map_of_a_linear_system():
+    runs, n = 2, 4
+    streams = RunStreams([1, 2])
+    buffer = PopulationBuffer(runs, 4000, 2)
+    for e in range(10):
+        buffer.add(linear_episodes(runs, 200, seed=e))
+    model = MultiStepModel(streams, 2, 2, horizon=n, hidden=64, lr=3e-3, batches=600, batch_size=128)
+    model.update(buffer, episode=0)
+    test = linear_episodes(runs, 50, seed=123)
+    s0 = test.obs[:, :40]
+    acts = torch.stack([test.actions[:, t:t + 40] for t in range(n)], -1)  # (R, 40, n)
+    pred = model.predict(s0, acts)  # (R, n, 40, 2)
+    for l in range(1, n + 1):
+        truth = true_n_step(s0, acts[..., :l])
+        rel = ((pred[:, l - 1] - truth) ** 2).mean() / truth.var()
+        assert rel < 0.01, (l, float(rel))
+
+
+def test_one_step_rollout_feeds_predictions_back_and_multi_step_does_not():
+    streams = RunStreams([0])
+    one = OneStepModel(streams, 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4)
+    multi = MultiStepModel(streams, 2, 2, horizon=3, hidden=8, lr=1e-3, batches=1, batch_size=4)
+    s = torch.randn(1, 5, 2)
+    acts = torch.randint(0, 2, (1, 5, 3))
+    roll = one.rollout(s, acts)
+    manual = one.predict(one.predict(s, acts[..., 0]), acts[..., 1])
+    torch.testing.assert_close(roll[:, 1], manual)
+    # T̂² depends only on s₀ and a₀, a₁: changing a₂ leaves it alone, changing s₀ does not.
+    base = multi.predict(s, acts)
+    flipped = acts.clone()
+    flipped[..., 2] = 1 - flipped[..., 2]
+    torch.testing.assert_close(multi.predict(s, flipped)[:, :2], base[:, :2])
+    assert not torch.allclose(multi.predict(s + 1, acts)[:, 1], base[:, 1])
+
+
+def test_windows_never_cross_an_episode_boundary():
+    runs, cap = 2, 97  # a capacity that wraps mid-episode
+    buffer = PopulationBuffer(runs, cap, 2)
+    g = torch.Generator().manual_seed(0)
+    for e in range(12):
+        lengths = torch.randint(3, 30, (runs,), generator=g)
+        T = int(lengths.max())
+        obs = torch.zeros(runs, T + 1, 2)
+        obs[..., 0] = e  # episode id
+        obs[..., 1] = torch.arange(T + 1).float()  # time step
+        buffer.add(Episodes(obs, torch.zeros(runs, T, dtype=torch.int64), torch.zeros(runs, T), lengths,
+                            torch.ones(runs, dtype=torch.bool)))
+        w = buffer.sample_windows(RunStreams([3, 4]), ("test", e), torch.arange(1, 11), 64)
+        same_episode = w.start[..., 0] == w.end[..., 0]
+        steps = w.end[..., 1] - w.start[..., 1]
+        ok = same_episode & (steps == w.length[None, :, None])
+        assert ok[w.valid].all()
+
+
+def test_prediction_errors_use_only_states_inside_the_episode():
+    ep = linear_episodes(2, 12, seed=0)
+    ep.lengths = torch.tensor([12, 5])
+    streams = RunStreams([0, 1])
+    model = MultiStepModel(streams, 2, 2, horizon=8, hidden=8, lr=1e-3, batches=1, batch_size=4)
+    err = prediction_errors(model, ep, 8)
+    assert err.count[0].tolist() == [12 - h + 1 for h in range(1, 9)]
+    assert err.count[1].tolist() == [5, 4, 3, 2, 1, 0, 0, 0]
+    assert torch.isnan(err.mse[1, 5:]).all() and torch.isfinite(err.mse[0]).all()
+
+
+def test_policy_conditional_sampling_shapes_and_determinism():
+    streams = RunStreams([0, 1])
+    multi = MultiStepModel(streams, 2, 2, horizon=4, hidden=8, lr=1e-3, batches=1, batch_size=4)
+    one = OneStepModel(streams, 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4)
+    policy = lambda s: torch.softmax(torch.stack([s[..., 0], -s[..., 0]], -1), -1)  # noqa: E731
+    s0, a0 = torch.randn(2, 6, 2), torch.zeros(2, 6, dtype=torch.int64)
+    for sample, model in ((sample_multi_step, multi), (sample_one_step, one)):
+        states, actions = sample(model, policy, s0, a0, 4, streams, ("plan", 0))
+        assert states.shape == (2, 5, 6, 2) and actions.shape == (2, 5, 6)
+        again = sample(model, policy, s0, a0, 4, streams, ("plan", 0))
+        assert torch.equal(states, again[0]) and torch.equal(actions, again[1])
+    # The multi-step sample of ŝ_i is T̂ⁱ(s₀, a₀…a_{i−1}) for the actions it sampled.
+    states, actions = sample_multi_step(multi, policy, s0, a0, 4, streams, ("plan", 0))
+    torch.testing.assert_close(states[:, 3], multi.predict(s0, actions[:, :3].permute(0, 2, 1))[:, 2])
+
+
+def test_reward_and_termination_models_learn():
+    runs = 2
+    streams = RunStreams([5, 6])
+    buffer = PopulationBuffer(runs, 5000, 2)
+    for e in range(20):
+        ep = linear_episodes(runs, 100, seed=e)
+        ep.terminated = torch.ones(runs, dtype=torch.bool)  # the last state of each episode is terminal
+        buffer.add(ep)
+    reward = RewardModel(streams, 2, 2, hidden=128, lr=3e-3, batches=400, batch_size=128)
+    reward.update(buffer, 0)
+    w = buffer.sample_windows(streams, ("check", 0), [1], 256)
+    mse = ((reward.predict(w.prev[:, 0], w.actions[:, 0, :, 0], w.end[:, 0]) - w.reward[:, 0]) ** 2).mean()
+    assert float(mse.detach()) < 0.05 * float(w.reward.var())
+    term = TerminationModel(streams, 2, hidden=32, lr=1e-3, batches=5, batch_size=64)
+    term.update(buffer, 0)
+    assert torch.allclose(term.pos_weight, torch.full((runs,), 99.0))

@@ -1,0 +1,64 @@
+"""A population of runs is R independent solo runs computed together."""
+from dataclasses import replace
+
+import torch
+
+from paperlib.config import APPENDIX
+from paperlib.experiments import AccuracyConfig, AccuracyExperiment
+from paperlib.rng import RunStreams
+
+# The appendix settings with fewer minibatches per episode, to keep the test fast.
+FAST = replace(APPENDIX["CartPole-v1"], transition_batches_per_episode=5, critic_batches_per_episode=5)
+CFG = AccuracyConfig(env_id="CartPole-v1", runs=3, episodes=2, max_horizon=4, hyperparams=FAST)
+
+
+def _params(exp):
+    nets = [exp.agent.actor, exp.agent.critic, *(m.net for m in exp.models.values())]
+    return [p.detach() for net in nets for p in net.parameters()]
+
+
+def _slice(p, run, runs):
+    per = p.shape[0] // runs
+    return p[run * per:(run + 1) * per]
+
+
+def test_streams_are_per_run():
+    a = RunStreams([1, 2, 3]).uniform("x", 5, shape=(4, 7))
+    b = RunStreams([2]).uniform("x", 5, shape=(4, 7))
+    c = RunStreams([9, 2, 3]).uniform("x", 5, shape=(4, 7))
+    assert torch.equal(a[1], b[0])
+    assert torch.equal(a[1:], c[1:]) and not torch.equal(a[0], c[0])
+    assert not torch.equal(a[1], RunStreams([2]).uniform("x", 6, shape=(4, 7))[0])
+    u = RunStreams([0]).uniform("big", shape=(100_000,))
+    assert 0 <= float(u.min()) and float(u.max()) < 1 and abs(float(u.mean()) - 0.5) < 0.01
+
+
+def test_run_r_of_a_population_equals_a_solo_run():
+    seeds = [11, 22, 33]
+    pop = AccuracyExperiment(CFG, seeds=seeds)
+    solo = AccuracyExperiment(AccuracyConfig(**{**CFG.__dict__, "runs": 1}), seeds=[22])
+    for p, s in zip(_params(pop), _params(solo)):  # same initial weights
+        torch.testing.assert_close(_slice(p, 1, 3), s, rtol=0, atol=0)
+    for _ in range(2):  # first episode, first updates, second episode and its evaluation
+        rp, rs = pop.step(), solo.step()
+        T = int(rs.episodes.lengths[0])
+        assert int(rp.episodes.lengths[1]) == T
+        torch.testing.assert_close(rp.episodes.obs[1, :T + 1], rs.episodes.obs[0, :T + 1])
+        assert torch.equal(rp.episodes.actions[1, :T], rs.episodes.actions[0, :T])
+        for name in rs.errors:
+            torch.testing.assert_close(rp.errors[name].mse[1], rs.errors[name].mse[0], rtol=1e-4, atol=1e-6)
+        for p, s in zip(_params(pop), _params(solo)):
+            torch.testing.assert_close(_slice(p, 1, 3), s, rtol=1e-4, atol=1e-6)
+
+
+def test_changing_one_seed_changes_nothing_in_the_others():
+    a = AccuracyExperiment(CFG, seeds=[5, 6, 7])
+    b = AccuracyExperiment(CFG, seeds=[99, 6, 7])
+    for _ in range(2):
+        ra, rb = a.step(), b.step()
+    assert not torch.equal(ra.episodes.obs[0], rb.episodes.obs[0])
+    for run in (1, 2):
+        T = int(ra.episodes.lengths[run])
+        assert torch.equal(ra.episodes.obs[run, :T + 1], rb.episodes.obs[run, :T + 1])
+        for pa, pb in zip(_params(a), _params(b)):
+            torch.testing.assert_close(_slice(pa, run, 3), _slice(pb, run, 3), rtol=1e-5, atol=1e-7)
