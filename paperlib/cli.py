@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from .config import PRESETS, NotebookSpec, ParameterError, default_preset, output_root
+from .config import CONTROL_ENV_IDS, PRESETS, NotebookSpec, ParameterError, default_preset, output_root
 
 # Notebook order is the paper's order; each module holds its notebook's spec as SPEC.
 NOTEBOOK_MODULES: tuple[str, ...] = ("paperlib.theory", "paperlib.experiments", "paperlib.breakout")
@@ -93,6 +93,19 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune_critic(args: argparse.Namespace) -> int:
+    from .experiments import TUNING_SEED, tune_critic_lr
+    from .results import save_csv
+
+    table = tune_critic_lr(args.env_id, args.episodes, args.runs_per_lr)
+    print(f"{args.env_id}: critic step sizes on tuning seeds (base {TUNING_SEED}), {args.episodes} episodes, "
+          f"{args.runs_per_lr} runs each\n{table.to_string(index=False)}")
+    path = Path(args.output_dir or output_root()) / "tuning" / f"critic_lr_{args.env_id}.csv"
+    save_csv(table, path, vars(args) | {"func": None})
+    print(f"written: {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="paperlib", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -106,6 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_rep.add_argument("--output-dir", help="root of the results (default: outputs/)")
     p_rep.add_argument("--quiet", action="store_true", help="do not stream the notebooks' own output")
     p_rep.set_defaults(func=cmd_reproduce)
+    p_tune = sub.add_parser("tune-critic", help="sweep the appendix's critic step sizes on tuning seeds")
+    p_tune.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)
+    p_tune.add_argument("--episodes", type=int, default=200)
+    p_tune.add_argument("--runs-per-lr", type=int, default=5)
+    p_tune.add_argument("--output-dir", help="root of the results (default: outputs/)")
+    p_tune.set_defaults(func=cmd_tune_critic)
     return parser
 
 

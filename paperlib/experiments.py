@@ -20,10 +20,12 @@ from .models import MultiStepModel, OneStepModel
 from .rng import RunStreams
 from .rollout import HorizonErrors, prediction_errors
 
-# Critic step size per domain, from the appendix's "tuned from the list" (config.APPENDIX).
-# Cart Pole and Lunar Lander take the MAC authors' own settings, which are in the lists;
-# Acrobot's is the list's middle value. `tune_critic_lr` sweeps the lists on tuning seeds.
-CRITIC_LR: dict[str, float] = {"CartPole-v1": 0.01, "Acrobot-v1": 0.001, "LunarLander-v3": 0.005}
+# Critic step size per domain, "tuned from the list" of the appendix (config.APPENDIX) by
+# `paperlib tune-critic` on the tuning seeds (TUNING_SEED), best area under the learning curve:
+#   Cart Pole, 200 episodes, 5 runs per step size:  0.01: 209, 0.025: 241, 0.05: 218, 0.1: 184
+#   Acrobot, 100 episodes, 4 runs:  0.0005: -493, 0.001: -493, 0.0025: -372, 0.005: -499
+#   Lunar Lander, 200 episodes, 3 runs:  0.005: -210, 0.01: -177, 0.025: -190
+CRITIC_LR: dict[str, float] = {"CartPole-v1": 0.025, "Acrobot-v1": 0.0025, "LunarLander-v3": 0.01}
 TUNING_SEED = 9  # base seed of every tuning run; reported runs never use it
 
 
@@ -78,7 +80,7 @@ class AccuracyExperiment:
     """
 
     def __init__(self, cfg: AccuracyConfig, seeds: list[int] | None = None,
-                 critic_lr: float | list[float] | None = None):
+                 critic_lr: float | list[float] | None = None, with_models: bool = True):
         self.cfg = cfg
         hp = cfg.hp
         self.seeds = seeds if seeds is not None else run_seeds(cfg.seed, cfg.runs)
@@ -92,7 +94,8 @@ class AccuracyExperiment:
         common = dict(hidden=hp.transition_hidden, lr=model_lr, batches=hp.transition_batches_per_episode,
                       batch_size=hp.transition_batch_size, target=cfg.target)
         self.models = {"one_step": OneStepModel(self.streams, d, A, **common),
-                       "multi_step": MultiStepModel(self.streams, d, A, cfg.max_horizon, **common)}
+                       "multi_step": MultiStepModel(self.streams, d, A, cfg.max_horizon, **common)
+                       } if with_models else {}
         self.episode = 0
 
     def step(self) -> EpisodeRecord:
@@ -131,9 +134,12 @@ def _error_rows(cfg: AccuracyConfig, rec: EpisodeRecord) -> list[pd.DataFrame]:
 
 
 def run_accuracy(cfg: AccuracyConfig, progress: bool = True, seeds: list[int] | None = None,
-                 critic_lr: float | list[float] | None = None) -> AccuracyResult:
-    """Run the whole accuracy experiment; rows with no start state far enough from the end are dropped."""
-    exp = AccuracyExperiment(cfg, seeds, critic_lr)
+                 critic_lr: float | list[float] | None = None, with_models: bool = True) -> AccuracyResult:
+    """Run the whole accuracy experiment; rows with no start state far enough from the end are dropped.
+
+    ``with_models=False`` runs the actor-critic alone (its learning curve, or a step-size sweep).
+    """
+    exp = AccuracyExperiment(cfg, seeds, critic_lr, with_models)
     errors, returns = [], []
     start = time.perf_counter()
     bar = tqdm(range(cfg.episodes), desc=f"{cfg.env_id} R={len(exp.seeds)} {cfg.target}",
@@ -155,15 +161,20 @@ def run_accuracy(cfg: AccuracyConfig, progress: bool = True, seeds: list[int] | 
 def tune_critic_lr(env_id: str, episodes: int, runs_per_lr: int, progress: bool = True) -> pd.DataFrame:
     """Sweep the appendix's critic step sizes as one population, on tuning seeds only.
 
-    Returns the mean return over all episodes (area under the learning curve) per step size.
+    Returns the mean return over all episodes (area under the learning curve) and over the last
+    quarter of the episodes, per step size.
     """
     lrs = APPENDIX[env_id].critic_lrs
     seeds = run_seeds(TUNING_SEED, len(lrs) * runs_per_lr)
     per_run = [lr for lr in lrs for _ in range(runs_per_lr)]
     cfg = AccuracyConfig(env_id=env_id, runs=len(seeds), episodes=episodes, max_horizon=1, seed=TUNING_SEED)
-    result = run_accuracy(cfg, progress, seeds=seeds, critic_lr=per_run)
+    result = run_accuracy(cfg, progress, seeds=seeds, critic_lr=per_run, with_models=False)
     df = result.returns.assign(critic_lr=lambda d: [per_run[r] for r in d["run"]])
-    return df.groupby("critic_lr")["return"].agg(["mean", "sem"]).reset_index()
+    per_run_auc = df.groupby(["critic_lr", "run"])["return"].mean()
+    late = df[df["episode"] >= episodes * 3 // 4].groupby(["critic_lr", "run"])["return"].mean()
+    return pd.DataFrame({"auc": per_run_auc.groupby("critic_lr").mean(),
+                         "auc_sem": per_run_auc.groupby("critic_lr").sem(),
+                         "final": late.groupby("critic_lr").mean()}).reset_index()
 
 
 def _accuracy_jobs(preset: str) -> list[dict]:

@@ -130,3 +130,4 @@ def test_reward_and_termination_models_learn():
     term = TerminationModel(streams, 2, hidden=32, lr=1e-3, batches=5, batch_size=64)
     term.update(buffer, 0)
     assert torch.allclose(term.pos_weight, torch.full((runs,), 99.0))
+

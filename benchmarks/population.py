@@ -1,0 +1,130 @@
+"""Benchmark: a population of R runs in lockstep against R solo runs, and model-training throughput.
+
+Not a test: it prints ratios measured in this one run. Usage: python benchmarks/population.py
+(make benchmark). The last line reads "population speed-up at R=50: <x>x".
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from paperlib.config import APPENDIX
+from paperlib.experiments import AccuracyConfig, AccuracyExperiment, run_seeds
+from paperlib.models import MultiStepModel
+from paperlib.buffers import PopulationBuffer
+from paperlib.rng import RunStreams
+
+
+def time_experiment(cfg: AccuracyConfig, seeds: list[int]) -> float:
+    start = time.perf_counter()
+    exp = AccuracyExperiment(cfg, seeds=seeds)
+    for _ in range(cfg.episodes):
+        exp.step()
+    return time.perf_counter() - start
+
+
+def population_vs_solo(runs: int, cfg: AccuracyConfig) -> tuple[float, float]:
+    seeds = run_seeds(cfg.seed, runs)
+    together = time_experiment(cfg, seeds)
+    apart = sum(time_experiment(cfg, [s]) for s in seeds)
+    return together, apart
+
+
+def _filled_buffer(runs: int, env_id: str) -> PopulationBuffer:
+    """A buffer of real episodes from a random-policy population (one episode per run, five times)."""
+    cfg = AccuracyConfig(env_id=env_id, runs=runs, max_horizon=1)
+    exp = AccuracyExperiment(cfg, with_models=False)
+    for e in range(5):
+        exp.buffer.add(exp.envs.play(lambda obs, t: exp.agent.act(obs, e, t)))
+    return exp.buffer
+
+
+def training_throughput(runs: int, horizon: int, steps: int, env_id: str = "CartPole-v1") -> dict[str, float]:
+    """Member-updates per second (one member = one network T̂ˡ of one run) for three implementations."""
+    hp = APPENDIX[env_id]
+    buffer = _filled_buffer(runs, env_id)
+    d, A, B, hidden = buffer.obs_dim, 2, hp.transition_batch_size, hp.transition_hidden
+    model = MultiStepModel(RunStreams(run_seeds(0, runs)), d, A, horizon, hidden, hp.transition_lr, 1, B)
+    model.refresh_statistics(buffer, 0)
+    members = runs * horizon
+    w = buffer.sample_windows(model.streams, ("bench", 0), model.horizons, B, horizon)
+    _ = w.start, w.end, w.actions  # gather once: every variant trains on the same tensors
+    out = {}
+
+    def timed(step, n) -> float:
+        step()
+        start = time.perf_counter()
+        for _ in range(n):
+            step()
+        return members * n / (time.perf_counter() - start)
+
+    out["paperlib MultiStepModel"] = timed(lambda: model.opt.minimise(model.loss(w)), steps)
+
+    # The same shapes as a plain stacked-weight (bmm/einsum) ensemble with torch.optim.Adam.
+    in_dim = d + horizon * A
+    x = torch.randn(members, B, in_dim)
+    y = torch.randn(members, B, d)
+    w1 = torch.nn.Parameter(torch.randn(members, in_dim, hidden) * in_dim ** -0.5)
+    b1 = torch.nn.Parameter(torch.zeros(members, 1, hidden))
+    w2 = torch.nn.Parameter(torch.randn(members, hidden, d) * hidden ** -0.5)
+    b2 = torch.nn.Parameter(torch.zeros(members, 1, d))
+    opt = torch.optim.Adam([w1, b1, w2, b2], lr=1e-3)
+
+    def einsum_step():
+        h = torch.relu(torch.einsum("gbi,gio->gbo", x, w1) + b1)
+        loss = ((torch.einsum("gbi,gio->gbo", h, w2) + b2 - y) ** 2).mean((1, 2)).sum()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    out["einsum ensemble + torch Adam"] = timed(einsum_step, steps)
+
+    # A plain loop over separately built nn.Modules, each with its own Adam.
+    nets = [torch.nn.Sequential(torch.nn.Linear(in_dim, hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, d))
+            for _ in range(members)]
+    opts = [torch.optim.Adam(n.parameters(), lr=1e-3) for n in nets]
+
+    def loop_step():
+        for g, (net, o) in enumerate(zip(nets, opts)):
+            loss = ((net(x[g]) - y[g]) ** 2).mean()
+            o.zero_grad()
+            loss.backward()
+            o.step()
+
+    out["loop over nn.Modules"] = timed(loop_step, max(1, steps // 10))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--max-horizon", type=int, default=10)
+    parser.add_argument("--runs", type=int, nargs="+", default=[1, 10, 50])
+    parser.add_argument("--throughput-steps", type=int, default=30)
+    args = parser.parse_args()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+
+    print("\nModel training: member-updates per second (50 runs x 10 horizons, batch 128, Cart Pole sizes)")
+    tp = training_throughput(50, 10, args.throughput_steps)
+    for name, rate in tp.items():
+        print(f"  {name:<32} {rate:12.0f} /s")
+    ours = tp["paperlib MultiStepModel"]
+    print(f"  paperlib / einsum ensemble: {ours / tp['einsum ensemble + torch Adam']:.2f}x;"
+          f" paperlib / loop: {ours / tp['loop over nn.Modules']:.1f}x")
+
+    cfg = AccuracyConfig(env_id="CartPole-v1", runs=1, episodes=args.episodes, max_horizon=args.max_horizon)
+    print(f"\nWhole accuracy experiment, Cart Pole, {cfg.episodes} episodes, H = {cfg.max_horizon}, appendix settings")
+    speedup = {}
+    for runs in args.runs:
+        together, apart = population_vs_solo(runs, cfg)
+        speedup[runs] = apart / together
+        print(f"  R={runs:<3} population {together:7.1f} s   {runs} solo runs {apart:7.1f} s   "
+              f"speed-up {speedup[runs]:5.1f}x", flush=True)
+    last = max(speedup)
+    print(f"population speed-up at R={last}: {speedup[last]:.1f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,44 @@
+"""Every notebook: clean sources, a `parameters` cell first, validation second; the CLI around them."""
+import nbformat
+import pytest
+
+from paperlib import nbclean
+from paperlib.cli import main, notebook_specs
+from paperlib.config import notebooks_dir
+
+NOTEBOOKS = sorted(notebooks_dir().glob("*.ipynb"))
+
+
+def test_every_notebook_has_a_spec():
+    assert {p.stem for p in NOTEBOOKS} == {s.name for s in notebook_specs()}
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_is_clean_and_parameterised(path):
+    text = path.read_text()
+    nb = nbformat.reads(text, as_version=4)
+    assert nb.metadata["kernelspec"]["name"] == "python3"
+    assert nbclean._serialise(nbclean.clean(nbformat.reads(text, as_version=4))) == text, \
+        f"run: python -m paperlib.nbclean {path}"
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert code[0].metadata.get("tags") == ["parameters"]
+    assert ".resolve(globals())" in code[1].source
+    spec = next(s for s in notebook_specs() if s.name == path.stem)
+    assigned = {line.split("=")[0].strip() for line in code[0].source.splitlines() if "=" in line}
+    assert assigned == {p.name for p in spec.all_params}
+
+
+def test_cli_list_and_bad_only(capsys):
+    assert main(["list"]) == 0
+    listed = capsys.readouterr().out
+    assert all(s.name in listed for s in notebook_specs())
+    assert main(["reproduce", "--preset", "smoke", "--only", "99_nothing"]) == 2
+    assert "'--only'" in capsys.readouterr().err
+
+
+def test_cli_reproduce_runs_a_notebook(tmp_path):
+    assert main(["reproduce", "--preset", "smoke", "--only", "00_theory", "--output-dir", str(tmp_path),
+                 "--quiet"]) == 0
+    out = tmp_path / "smoke" / "00_theory"
+    assert (out / "00_theory.ipynb").exists()
+    assert not list(out.glob(".*running*")) and list(out.glob("*.png")) and list(out.glob("*.csv"))
