@@ -177,8 +177,23 @@ def tune_critic_lr(env_id: str, episodes: int, runs_per_lr: int, progress: bool 
                          "final": late.groupby("critic_lr").mean()}).reset_index()
 
 
+# Episodes per domain for `paperlib reproduce` (the notebook's own default is the preset's value).
+# Acrobot's episodes run to the 500-step limit while its policy is poor and its model batches are
+# 8x larger, so at the quick preset it gets fewer; the paper gives no episode counts.
+JOB_EPISODES = {
+    "smoke": {},
+    "quick": {"CartPole-v1": 100, "Acrobot-v1": 50, "LunarLander-v3": 100},
+    "paper": {"CartPole-v1": 300, "Acrobot-v1": 300, "LunarLander-v3": 1000},
+}
+
+
 def _accuracy_jobs(preset: str) -> list[dict]:
-    jobs = [{"subdir": env_id, "env_id": env_id} for env_id in CONTROL_ENV_IDS]
+    jobs = []
+    for env_id in CONTROL_ENV_IDS:
+        job = {"subdir": env_id, "env_id": env_id}
+        if env_id in JOB_EPISODES[preset]:
+            job["episodes"] = JOB_EPISODES[preset][env_id]
+        jobs.append(job)
     jobs[0]["compare_targets"] = True  # the delta/absolute comparison, on Cart Pole
     return jobs
 
