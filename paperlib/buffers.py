@@ -50,10 +50,8 @@ class Windows:
 
     @cached_property
     def actions(self) -> torch.Tensor:  # (R, H, B, max_len) a_t..a_{t+l-1}, then -1
-        C = self._buffer.capacity
+        acts = self._take(self._buffer.action_windows(self.max_len), self._first)
         offs = torch.arange(self.max_len)
-        runs = torch.arange(self._buffer.runs)[:, None, None, None] * C
-        acts = self._take(self._buffer.actions, runs + (self._slot[..., None] + offs) % C)
         return torch.where(offs < self.length[None, :, None, None], acts, torch.full_like(acts, -1))
 
 
@@ -77,6 +75,7 @@ class PopulationBuffer:
         self.ptr = torch.zeros(runs, dtype=torch.int64)
         self.size = torch.zeros(runs, dtype=torch.int64)
         self._starts: dict[tuple[int, ...], tuple[torch.Tensor, torch.Tensor]] = {}
+        self._action_windows: dict[int, torch.Tensor] = {}
 
     def add(self, ep: Episodes) -> None:
         """Append each run's episode (all runs at once)."""
@@ -97,6 +96,7 @@ class PopulationBuffer:
         self.ptr = (self.ptr + ep.lengths) % self.capacity
         self.size = torch.clamp(self.size + ep.lengths, max=self.capacity)
         self._starts.clear()
+        self._action_windows.clear()
 
     def _valid_starts(self, lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Running count of valid window starts (R, H, C) and their total (R, H), cached until ``add``."""
@@ -106,6 +106,16 @@ class PopulationBuffer:
             cum = valid.cumsum(-1)
             self._starts[key] = (cum, cum[..., -1])
         return self._starts[key]
+
+    def action_windows(self, max_len: int) -> torch.Tensor:
+        """(R, C, max_len): a_i, a_{i+1}, ... from each slot to its episode's end, then -1; cached until ``add``."""
+        if max_len not in self._action_windows:
+            offs = torch.arange(max_len)
+            slots = (torch.arange(self.capacity)[:, None] + offs) % self.capacity
+            table = self.actions[:, slots]
+            inside = offs[None, None, :] < self.steps_left[:, :, None]
+            self._action_windows[max_len] = torch.where(inside, table, torch.full_like(table, -1))
+        return self._action_windows[max_len]
 
     def occupied(self) -> torch.Tensor:
         """(R, C) True for slots holding a transition."""
