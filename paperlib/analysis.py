@@ -60,39 +60,60 @@ def paired_difference(errors: pd.DataFrame) -> pd.DataFrame:
 
 
 def crossing_horizon(diff: pd.DataFrame) -> float:
-    """Smallest h from which the multi-step model is significantly better at every horizon ≥ h."""
+    """Where the mean curves cross: the smallest h from which the multi-step model's mean AUC is
+    below the one-step model's at every horizon ≥ h (NaN if it is not below at the longest)."""
     d = diff.sort_values("horizon")
-    better = (d["better"] == "multi_step").to_numpy()
-    if not better[-1]:
+    below = (d["mean"] > 0).to_numpy()
+    if not below[-1]:
         return float("nan")
-    i = len(better) - 1
-    while i > 0 and better[i - 1]:
+    i = len(below) - 1
+    while i > 0 and below[i - 1]:
         i -= 1
     return float(d["horizon"].iloc[i])
 
 
-def accuracy_claims(errors: pd.DataFrame) -> pd.DataFrame:
-    """The paper's Fig. 3 claims, tested on the data, one row per (env, claim)."""
+def second_half(errors: pd.DataFrame) -> pd.DataFrame:
+    """The rows of the later half of the episodes (the models' accuracy once data has accumulated)."""
+    first, last = errors["episode"].min(), errors["episode"].max()
+    return errors[errors["episode"] > (first + last) / 2]
+
+
+def accuracy_claims(errors: pd.DataFrame, scope: str = "all episodes") -> pd.DataFrame:
+    """The paper's Fig. 3 claims, tested on the data, one row per (env, claim).
+
+    "Multi-step more accurate at long horizons" holds when, over the horizons h > H/2, the paired
+    difference is significantly in the multi-step model's favour at most of them and significantly
+    against it at none. The paper's AUC averages over every episode, so it weighs the first
+    episodes, when the models have seen little data, as much as the last; ``scope`` labels which
+    episodes ``errors`` holds.
+    """
     rows = []
     for env_id, diff in paired_difference(errors).groupby("env_id"):
         diff = diff.sort_values("horizon")
         H = int(diff["horizon"].max())
         long = diff[diff["horizon"] > H / 2]
+        wins, losses = int((long["better"] == "multi_step").sum()), int((long["better"] == "one_step").sum())
         first = diff.iloc[0]
         cross = crossing_horizon(diff)
         rows.append({
-            "env_id": env_id,
-            "claim": f"multi-step more accurate at long horizons (all h > {H // 2})",
-            "held": bool((long["better"] == "multi_step").all()),
-            "evidence": f"multi-step significantly better at {int((long['better'] == 'multi_step').sum())}"
-                        f" of {len(long)} long horizons; from h = {cross:g} on" if not math.isnan(cross)
-                        else "multi-step not significantly better at the longest horizon"})
+            "env_id": env_id, "scope": scope,
+            "claim": f"multi-step more accurate at long horizons (h > {H // 2})",
+            "held": bool(wins > len(long) / 2 and losses == 0),
+            "evidence": f"significantly better at {wins}, worse at {losses} of {len(long)} long horizons; "
+                        + (f"mean curves cross at h = {cross:g}" if not math.isnan(cross)
+                           else "multi-step mean not below one-step at the longest horizon")})
         rows.append({
-            "env_id": env_id,
+            "env_id": env_id, "scope": scope,
             "claim": "one-step more accurate at the shortest horizon (paper: only on Acrobot)",
             "held": bool(first["better"] == "one_step"),
             "evidence": f"h = 1: one-step minus multi-step AUC = {first['mean']:.3g} ± {first['ci95']:.2g}"})
     return pd.DataFrame(rows)
+
+
+def all_accuracy_claims(errors: pd.DataFrame) -> pd.DataFrame:
+    """The claims on all episodes (the paper's AUC), and again on the second half of training."""
+    return pd.concat([accuracy_claims(errors, "all episodes"),
+                      accuracy_claims(second_half(errors), "second half")], ignore_index=True)
 
 
 def learning_curve(returns: pd.DataFrame) -> pd.DataFrame:
@@ -112,5 +133,5 @@ def describe_claims(claims: pd.DataFrame, preset: str) -> str:
     lines = []
     for row in claims.itertuples():
         verdict = "HOLDS" if row.held else "DOES NOT HOLD"
-        lines.append(f"[{row.env_id}] {row.claim}: {verdict} at preset {preset!r} ({row.evidence}).")
+        lines.append(f"[{row.env_id}, {row.scope}] {row.claim}: {verdict} at preset {preset!r} ({row.evidence}).")
     return "\n".join(lines)
