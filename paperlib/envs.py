@@ -69,6 +69,8 @@ class EnvPopulation:
         self.obs_dim = int(np.prod(space.shape))
         self.n_actions = int(self.envs[0].action_space.n)
         self.max_steps = int(self.envs[0].spec.max_episode_steps)
+        self.low = torch.as_tensor(space.low, dtype=torch.float32).flatten()
+        self.high = torch.as_tensor(space.high, dtype=torch.float32).flatten()
 
     def play(self, act: Callable[[torch.Tensor, int], torch.Tensor]) -> Episodes:
         """Play one episode in every run; ``act(obs (R, obs_dim), t) -> actions (R,)``."""

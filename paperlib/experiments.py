@@ -92,7 +92,8 @@ class AccuracyExperiment:
         self.buffer = PopulationBuffer(len(self.seeds), hp.buffer_size, d)
         model_lr = cfg.transition_lr or hp.transition_lr
         common = dict(hidden=hp.transition_hidden, lr=model_lr, batches=hp.transition_batches_per_episode,
-                      batch_size=hp.transition_batch_size, target=cfg.target)
+                      batch_size=hp.transition_batch_size, target=cfg.target,
+                      low=self.envs.low, high=self.envs.high)
         self.models = {"one_step": OneStepModel(self.streams, d, A, **common),
                        "multi_step": MultiStepModel(self.streams, d, A, cfg.max_horizon, **common)
                        } if with_models else {}
@@ -212,7 +213,7 @@ SPEC = NotebookSpec(
     presets={
         "smoke": dict(seed=0, env_id="CartPole-v1", runs=2, episodes=4, max_horizon=5, target="delta",
                       compare_targets=False),
-        "quick": dict(seed=0, env_id="CartPole-v1", runs=10, episodes=100, max_horizon=25, target="delta",
+        "quick": dict(seed=0, env_id="CartPole-v1", runs=10, episodes=100, max_horizon=20, target="delta",
                       compare_targets=False),
         "paper": dict(seed=0, env_id="CartPole-v1", runs=50, episodes=300, max_horizon=30, target="delta",
                       compare_targets=False),

@@ -48,11 +48,16 @@ class TransitionModel:
     state (``target="delta"``, s_{t+l} − s_t) or the state itself (``"absolute"``), by mean squared
     error (the paper's T̂ ≈ E[s_{t+l} | s_t, a_t…a_{t+l−1}]). Statistics are refreshed from the
     buffer before every update, for both kinds of model alike.
+
+    Predictions are projected onto the observation space ``[low, high]`` (the environment's Box;
+    infinite bounds leave a dimension free): no state outside it can occur, and without the
+    projection a diverging one-step rollout overflows float32 within 20 steps on Lunar Lander.
     """
 
     def __init__(self, streams: RunStreams, name: str, obs_dim: int, n_actions: int,
                  horizons: Sequence[int], hidden: int, lr: float, batches: int, batch_size: int,
-                 target: str = "delta", hidden_layers: int = 1):
+                 target: str = "delta", hidden_layers: int = 1,
+                 low: torch.Tensor | None = None, high: torch.Tensor | None = None):
         Param("target", "str", "what the models regress", TARGETS).check(target)
         self.streams, self.name, self.target = streams, name, target
         self.obs_dim, self.n_actions = obs_dim, n_actions
@@ -65,6 +70,8 @@ class TransitionModel:
         R, H = streams.runs, len(self.horizons)
         self.state_mean, self.state_std = torch.zeros(R, obs_dim), torch.ones(R, obs_dim)
         self.target_mean, self.target_std = torch.zeros(R, H, obs_dim), torch.ones(R, H, obs_dim)
+        self.low = torch.full((obs_dim,), -float("inf")) if low is None else torch.as_tensor(low).float()
+        self.high = torch.full((obs_dim,), float("inf")) if high is None else torch.as_tensor(high).float()
         self.updates = 0
 
     # -- the function itself ------------------------------------------------------------------
@@ -73,7 +80,7 @@ class TransitionModel:
         x = (start - self.state_mean[:, None, None]) / self.state_std[:, None, None]
         out = self.net(torch.cat([x, encode_actions(actions, self.n_actions)], -1))
         out = out * self.target_std[:, :, None] + self.target_mean[:, :, None]
-        return start + out if self.target == "delta" else out
+        return torch.clamp(start + out if self.target == "delta" else out, self.low, self.high)
 
     def _raw_target(self, w: Windows) -> torch.Tensor:
         return w.end - w.start if self.target == "delta" else w.end
@@ -109,8 +116,9 @@ class OneStepModel(TransitionModel):
     """T̂¹(s, a) ≈ E[s_{t+1} | s_t, a_t]; n-step predictions feed its own output back (Section 3.1)."""
 
     def __init__(self, streams: RunStreams, obs_dim: int, n_actions: int, hidden: int, lr: float,
-                 batches: int, batch_size: int, target: str = "delta", name: str = "one_step"):
-        super().__init__(streams, name, obs_dim, n_actions, [1], hidden, lr, batches, batch_size, target)
+                 batches: int, batch_size: int, target: str = "delta", name: str = "one_step", **bounds):
+        super().__init__(streams, name, obs_dim, n_actions, [1], hidden, lr, batches, batch_size, target,
+                         **bounds)
 
     def predict(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """state (R, B, d), action (R, B) -> T̂¹(s, a) (R, B, d)."""
@@ -132,10 +140,11 @@ class MultiStepModel(TransitionModel):
     """
 
     def __init__(self, streams: RunStreams, obs_dim: int, n_actions: int, horizon: int, hidden: int,
-                 lr: float, batches: int, batch_size: int, target: str = "delta", name: str = "multi_step"):
+                 lr: float, batches: int, batch_size: int, target: str = "delta", name: str = "multi_step",
+                 **bounds):
         Param("horizon", "int", "number of multi-step functions", minimum=1).check(horizon)
         super().__init__(streams, name, obs_dim, n_actions, range(1, horizon + 1), hidden, lr,
-                         batches, batch_size, target)
+                         batches, batch_size, target, **bounds)
 
     @property
     def horizon(self) -> int:

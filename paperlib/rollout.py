@@ -54,7 +54,7 @@ def prediction_errors(model: OneStepModel | MultiStepModel, ep: Episodes, horizo
     future = torch.clamp(t[None, :] + h[:, None], max=ep.obs.shape[1] - 1)  # (H, T)
     truth = ep.obs[:, future]  # (R, H, T, d)
     valid = (t[None, None, :] + h[None, :, None]) <= ep.lengths[:, None, None]  # (R, H, T)
-    sq = ((pred - truth) ** 2).mean(-1)
+    sq = ((pred.double() - truth.double()) ** 2).mean(-1)
     count = valid.sum(-1)
     total = torch.where(valid, sq, torch.zeros_like(sq)).sum(-1)
     mse = torch.where(count > 0, total / count.clamp(min=1), torch.full_like(total, float("nan")))

@@ -131,3 +131,12 @@ def test_reward_and_termination_models_learn():
     term.update(buffer, 0)
     assert torch.allclose(term.pos_weight, torch.full((runs,), 99.0))
 
+
+
+def test_predictions_stay_inside_the_observation_space():
+    streams = RunStreams([0])
+    low, high = torch.tensor([-1.0, -float("inf")]), torch.tensor([1.0, float("inf")])
+    one = OneStepModel(streams, 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4, low=low, high=high)
+    one.target_std.fill_(100.0)  # an untrained, wildly scaled model
+    roll = one.rollout(torch.randn(1, 16, 2), torch.randint(0, 2, (1, 16, 10)))
+    assert roll[..., 0].abs().max() <= 1.0 and roll[..., 1].abs().max() > 1.0

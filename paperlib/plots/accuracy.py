@@ -28,7 +28,7 @@ def accuracy_figure(errors: pd.DataFrame, env_id: str, smooth: int | None = None
     colours = plt.cm.viridis(np.linspace(0, 0.9, len(shown)))
     fig, axes = plt.subplots(1, 3, figsize=(15, 4), gridspec_kw={"width_ratios": [1, 1, 0.8]})
     mean = data.groupby(["model", "horizon", "episode"])["mse"].mean()
-    top = mean.max()
+    top = mean[np.isfinite(mean)].max()
     for ax, model in zip(axes[:2], ("one_step", "multi_step")):
         for h, c in zip(shown, colours):
             if (model, h) in mean.index:
