@@ -99,12 +99,14 @@ class PopulationBuffer:
         self._action_windows.clear()
 
     def _valid_starts(self, lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Running count of valid window starts (R, H, C) and their total (R, H), cached until ``add``."""
+        """The valid window starts of each run and length, packed first (R, H, C), and their count
+        (R, H); cached until ``add``, so sampling a batch is a lookup."""
         key = tuple(lengths.tolist())
         if key not in self._starts:
             valid = self.occupied()[:, None, :] & (self.steps_left[:, None, :] >= lengths[None, :, None])
-            cum = valid.cumsum(-1)
-            self._starts[key] = (cum, cum[..., -1])
+            # A stable sort on "invalid" puts the valid slots first, in slot order.
+            packed = torch.sort((~valid).to(torch.int8), dim=-1, stable=True).indices.to(torch.int32)
+            self._starts[key] = (packed, valid.sum(-1))
         return self._starts[key]
 
     def action_windows(self, max_len: int) -> torch.Tensor:
@@ -130,10 +132,10 @@ class PopulationBuffer:
         lengths = torch.as_tensor(lengths, dtype=torch.int64)
         H = lengths.numel()
         max_len = int(lengths.max()) if max_len is None else max_len
-        cum, count = self._valid_starts(lengths)
+        packed, count = self._valid_starts(lengths)
         u = streams.uniform(key[0], *key[1:], shape=(H, batch), dtype=torch.float64)
-        k = (u * count[..., None]).long() + 1  # the k-th valid slot, 1-based
-        start = torch.searchsorted(cum, k).clamp_(max=self.capacity - 1)  # (R, H, B)
+        k = (u * count[..., None]).long().clamp_(max=self.capacity - 1)  # the k-th valid slot
+        start = packed.gather(-1, k).long()  # (R, H, B); arbitrary (weighted 0) where count is 0
         return Windows(self, start, lengths, max_len, count > 0)
 
     def state_stats(self) -> tuple[torch.Tensor, torch.Tensor]:
