@@ -6,7 +6,7 @@ and R sets of model weights, trained in lockstep, one episode at a time.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 
 import pandas as pd
 import torch
@@ -230,7 +230,3 @@ def accuracy_config(p) -> AccuracyConfig:
 
 def other_target(cfg: AccuracyConfig) -> AccuracyConfig:
     return replace(cfg, target=next(t for t in TARGETS if t != cfg.target))
-
-
-def config_dict(cfg: AccuracyConfig) -> dict:
-    return asdict(cfg)

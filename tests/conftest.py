@@ -1,5 +1,4 @@
 """Shared fixtures: results of every test go to a temporary output root."""
-import os
 
 import pytest
 
