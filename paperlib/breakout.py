@@ -5,7 +5,7 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -425,7 +425,8 @@ SPEC = NotebookSpec(
         Param("unit_size", "int", "residual unit channels (paper: 128)", minimum=1),
         Param("latent_size", "int", "latent and gate factors (paper: 2048)", minimum=1),
         Param("final_conv_size", "int", "channels of the last up-sampling block (paper: 32)", minimum=1),
-        Param("batch_size", "int", "start states per update (paper: 4)", minimum=1),
+        Param("batch_size", "int", "start states per horizon per update: an update holds "
+                                   "batch_size x max_horizon (paper: 4)", minimum=1),
         Param("lr", "float", "Adam step size, the same for both models (paper: 1e-4)", minimum=0),
         Param("train_steps", "int", "updates per model, the same for both", minimum=1),
         Param("eval_starts", "int", "held-out start states evaluated (evenly spaced)", minimum=1),
@@ -438,14 +439,14 @@ SPEC = NotebookSpec(
     presets={
         "smoke": dict(seed=0, episodes=2, test_episodes=1, max_episode_steps=120, epsilon=0.05,
                       frame_skip=4, sticky_prob=0.0, frame_size="32x32", grayscale=True, history=4,
-                      max_horizon=4, target="delta", residual_blocks=4, unit_size=8, latent_size=64, final_conv_size=8,
-                      batch_size=2, lr=1e-3, train_steps=20, eval_starts=24, random_episodes=2,
-                      example_rows=2, device="auto", retrain=False, rebuild_data=False),
+                      max_horizon=4, target="delta", residual_blocks=3, unit_size=8, latent_size=64,
+                      final_conv_size=8, batch_size=1, lr=5e-4, train_steps=20, eval_starts=24,
+                      random_episodes=2, example_rows=2, device="auto", retrain=False, rebuild_data=False),
         "quick": dict(seed=0, episodes=10, test_episodes=2, max_episode_steps=2000, epsilon=0.05,
-                      frame_skip=4, sticky_prob=0.0, frame_size="84x84", grayscale=True, history=4,
-                      max_horizon=10, target="delta", residual_blocks=4, unit_size=16, latent_size=512, final_conv_size=8,
-                      batch_size=2, lr=1e-3, train_steps=2500, eval_starts=400, random_episodes=10,
-                      example_rows=2, device="auto", retrain=False, rebuild_data=False),
+                      frame_skip=4, sticky_prob=0.0, frame_size="64x64", grayscale=True, history=4,
+                      max_horizon=10, target="delta", residual_blocks=3, unit_size=16, latent_size=512,
+                      final_conv_size=8, batch_size=1, lr=5e-4, train_steps=5000, eval_starts=400,
+                      random_episodes=10, example_rows=2, device="auto", retrain=False, rebuild_data=False),
         "paper": dict(seed=0, episodes=100, test_episodes=10, max_episode_steps=None, epsilon=0.05,
                       frame_skip=4, sticky_prob=0.0, frame_size="210x160", grayscale=False, history=4,
                       max_horizon=10, target="absolute", residual_blocks=_A.down_sampling_residual_blocks,

@@ -144,6 +144,16 @@ class ActionGate(nn.Module):
                for l in range(1, actions.shape[1] + 1)]
         return torch.stack(out, 1)
 
+    def at(self, h: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor) -> torch.Tensor:
+        """Like forward, but one horizon per sample: sample i gets layer horizon[i] -> (B, latent)."""
+        factors = self.enc(h)
+        onehot = F.one_hot(actions, self.n_actions).to(h.dtype)
+        out = torch.empty_like(factors)
+        for l in horizon.unique().tolist():
+            rows = horizon == l
+            out[rows] = self.dec(factors[rows] * self.action[l - 1](onehot[rows, :l].flatten(1)))
+        return out
+
 
 class FrameNet(nn.Module):
     """f(s_{t-k+1..t}, a_t..a_{t+L-1}) -> predicted s_{t+1..t+L} (normalised), L <= horizons.
@@ -174,6 +184,13 @@ class FrameNet(nn.Module):
         z = self.gate(self.encoder(frames.flatten(1, 2)), actions)
         out = self.decoder(z.flatten(0, 1)).view(B, actions.shape[1], *self.cfg.frame_shape)
         return out + frames[:, -1:] if self.cfg.target == "delta" else out
+
+    def at(self, frames: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor) -> torch.Tensor:
+        """The prediction for horizon[i] steps ahead of sample i only, (B, C, H, W) (for training)."""
+        if int(horizon.max()) > self.cfg.horizons:
+            raise ValueError(f"horizon {int(horizon.max())} asked of a model with {self.cfg.horizons} action layers")
+        out = self.decoder(self.gate.at(self.encoder(frames.flatten(1, 2)), actions, horizon))
+        return out + frames[:, -1] if self.cfg.target == "delta" else out
 
     # Oh et al.: inputs and targets are pixels / 255 minus the per-pixel mean image.
     def normalise(self, frames_u8: torch.Tensor) -> torch.Tensor:
@@ -237,8 +254,8 @@ class TrainResult:
 
     kind: str
     steps: int
-    batch_starts: int  # start states per update
-    target_frames: int  # frames regressed per update (the same for both models)
+    batch_starts: int  # start states per update (the same for both models)
+    target_frames: int  # frames regressed per update (one per start state)
     seconds: float
     frames_per_second: float  # target frames regressed per second of training
     device: str
@@ -250,18 +267,21 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
           checkpoint: str | Path | None = None) -> tuple[FrameNet, TrainResult]:
     """Train the ``one_step`` or ``multi_step`` model on ``data`` by mean squared error.
 
-    Both models do ``p.train_steps`` Adam updates at ``p.lr`` and regress the same number of
-    target frames per update, B·n: the one-step model on B·n transitions (s, a) -> s' (its only
-    target is the next frame, the paper's baseline); the multi-step model on B start states, each
-    with all n horizons l = 1..n from the same start frames (loss averaged over horizons, equal
-    weight). A checkpoint made with the same parameters is loaded instead unless ``p.retrain``.
+    Both models do ``p.train_steps`` Adam updates at ``p.lr`` on B·n start states each (B =
+    ``p.batch_size``), one target frame per start state, so each update costs the same and sees as
+    many distinct states. The one-step model's target is always the next frame (the paper's
+    baseline: 1-step transitions only). The multi-step model's horizons are dealt round-robin,
+    l = 1..n, so every batch holds every horizon B times and its loss weighs them equally.
+    A checkpoint made with the same parameters is loaded instead unless ``p.retrain``.
     """
     cfg = model_config(kind, p, data.frame_shape)
     n = p.max_horizon
-    batch_starts = p.batch_size * n if kind == "one_step" else p.batch_size
-    horizon = 1 if kind == "one_step" else n
+    batch_starts = p.batch_size * n
+    horizon = torch.ones(batch_starts, dtype=torch.long) if kind == "one_step" else \
+        torch.arange(batch_starts) % n + 1
     key = {"kind": kind, "config": asdict(cfg), "data": data.source, "episodes": data.episodes,
-           "steps": p.train_steps, "batch_starts": batch_starts, "horizon": horizon, "lr": p.lr, "seed": p.seed}
+           "steps": p.train_steps, "batch_starts": batch_starts, "horizons": horizon.tolist(), "lr": p.lr,
+           "seed": p.seed}
     path = Path(checkpoint) if checkpoint is not None else Path(p.output_dir) / "checkpoints" / f"{kind}.pt"
     if path.exists() and not p.retrain:
         saved = torch.load(path, map_location=device, weights_only=True)
@@ -274,6 +294,7 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
     net = FrameNet(cfg, data.mean_frame()).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=p.lr)
     gen = torch.Generator().manual_seed(p.seed + 1)
+    horizon_dev = horizon.to(device)
     losses = torch.zeros(p.train_steps, device=device)  # read back every 100 updates, not every one
     if device.type == "cuda":
         torch.cuda.synchronize()
@@ -282,18 +303,20 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
                     mininterval=2.0)
     for step in bar:
         idx = data.starts[torch.randint(len(data.starts), (batch_starts,), generator=gen)]
-        frames, actions, targets = (t.to(device, non_blocking=True) for t in data.batch(idx, horizon))
-        loss = F.mse_loss(net(net.normalise(frames), actions), net.normalise(targets))
+        frames, actions, targets = data.batch(idx, int(horizon.max()))
+        target = targets[torch.arange(batch_starts), horizon - 1]
+        frames, actions, target = (t.to(device, non_blocking=True) for t in (frames, actions, target))
+        loss = F.mse_loss(net.at(net.normalise(frames), actions, horizon_dev), net.normalise(target))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         losses[step] = loss.detach()
         if step % 100 == 99:
-            bar.set_postfix(mse=f"{losses[step - 99:step + 1].mean().item():.5f}")
+            bar.set_postfix(mse=f"{losses[step - 99:step + 1].mean().item():.5f}", refresh=False)
     if device.type == "cuda":
         torch.cuda.synchronize()
     seconds = time.perf_counter() - start
-    per_update = batch_starts * horizon
+    per_update = batch_starts
     result = TrainResult(kind=kind, steps=p.train_steps, batch_starts=batch_starts, target_frames=per_update,
                          seconds=seconds, frames_per_second=p.train_steps * per_update / seconds,
                          device=str(device), losses=losses.cpu().tolist())
@@ -388,8 +411,9 @@ def claims(samples: pd.DataFrame, short: int = 3) -> pd.DataFrame:
          "; ".join(f"h={h}: {one[h]:.3g} vs {copy[h]:.3g}" for h in range(1, short + 1)),
          all(one[h] < copy[h] for h in range(1, short + 1))),
         ("one-step model then degrades",
-         f"one-step mse at h={n} > 2 x mse at h=1",
-         f"{one[n]:.3g} vs 2 x {one[1]:.3g}", bool(n > 1 and one[n] > 2 * one[1])),
+         f"one-step mse at h={n} > 2 x mse at h=1, and its ratio to copy-last rises from h=1 to h={n}",
+         f"{one[n]:.3g} vs 2 x {one[1]:.3g}; ratio {one[1] / copy[1]:.3g} -> {one[n] / copy[n]:.3g}",
+         bool(n > 1 and one[n] > 2 * one[1] and one[n] / copy[n] > one[1] / copy[1])),
         ("multi-step error lower at long horizons",
          f"multi-step < one-step at every h in {long_h[0]}..{n} (paired, > 2 s.e.)",
          "; ".join(f"h={h}: one-step minus multi-step {gap[h]:+.3g} ± {gap_se[h]:.2g}" for h in long_h),
@@ -397,8 +421,28 @@ def claims(samples: pd.DataFrame, short: int = 3) -> pd.DataFrame:
         ("multi-step error grows only slowly",
          f"multi-step increase h=1->{n} < one-step increase",
          f"{grow_multi:+.3g} vs {grow_one:+.3g}", bool(n > 1 and grow_multi < grow_one)),
+        ("(implied by Fig. 5) one-step model as accurate as the multi-step at h=1",
+         "one-step mse <= multi-step mse at h=1, or within 2 s.e. (paired)",
+         f"one-step minus multi-step {gap[1]:+.3g} ± {gap_se[1]:.2g}", bool(gap[1] <= 2 * gap_se[1])),
     ]
     return pd.DataFrame(rows, columns=["claim", "test", "measured", "held"])
+
+
+def training_summary(results: Mapping[str, TrainResult]) -> str:
+    """A sentence per model on how far its training error fell (first 10% vs last 5% of updates).
+
+    Both models start at (delta target) or pass through a plateau where they predict "nothing moves";
+    a fall of under 10% means the model has barely left it, and its results say little.
+    """
+    lines = []
+    for kind, r in results.items():
+        first = float(np.mean(r.losses[:max(1, r.steps // 10)]))
+        last = float(np.mean(r.losses[-max(1, r.steps // 20):]))
+        drop = 1 - last / first
+        verdict = ("has barely left its starting plateau" if drop < 0.10 else "learned well past its start")
+        lines.append(f"{kind}: training MSE {first:.3g} (first 10% of updates) -> {last:.3g} (last 5%), "
+                     f"a {100 * drop:.0f}% fall: it {verdict}.")
+    return "\n".join(lines)
 
 
 def claims_sentence(table: pd.DataFrame, preset: str) -> str:

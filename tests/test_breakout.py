@@ -99,6 +99,17 @@ def test_multi_step_never_sees_its_own_or_future_frames(tiny_data):
     assert not torch.allclose(pred2[:, 2:], pred[:, 2:])
 
 
+def test_training_path_matches_prediction_path():
+    net = _net(horizons=4)
+    frames = torch.randint(0, 256, (8, 4, 1, 32, 32), dtype=torch.uint8)
+    actions = torch.randint(0, B.N_ACTIONS, (8, 4))
+    horizon = torch.arange(8) % 4 + 1
+    with torch.no_grad():
+        x = net.normalise(frames)
+        picked = net(x, actions)[torch.arange(8), horizon - 1]
+        assert torch.allclose(net.at(x, actions, horizon), picked, atol=1e-6)
+
+
 def test_one_step_rollout_feeds_back_its_predictions():
     net = _net(horizons=1)
     frames = torch.randint(0, 256, (2, 4, 1, 32, 32), dtype=torch.uint8)
@@ -184,9 +195,9 @@ def test_training_is_deterministic_and_checkpoints_reload(tmp_path, tiny_data):
     net_c, res_c = V.train("multi_step", data, p, cpu, progress=False, checkpoint=tmp_path / "a.pt")
     assert res_c.loaded and res_c.losses == res_a.losses
     assert all(torch.equal(x, y) for x, y in zip(net_a.state_dict().values(), net_c.state_dict().values()))
-    p2 = smoke_params(tmp_path, train_steps=5, lr=5e-4)  # other parameters: trained anew
+    p2 = smoke_params(tmp_path, train_steps=5, lr=2e-3)  # other parameters: trained anew
     assert not V.train("multi_step", data, p2, cpu, progress=False, checkpoint=tmp_path / "a.pt")[1].loaded
-    p3 = smoke_params(tmp_path, train_steps=5, lr=5e-4, retrain=True)
+    p3 = smoke_params(tmp_path, train_steps=5, lr=2e-3, retrain=True)
     assert not V.train("multi_step", data, p3, cpu, progress=False, checkpoint=tmp_path / "a.pt")[1].loaded
     # Both models regress the same number of target frames per update.
     _, res_one = V.train("one_step", data, p, cpu, progress=False, checkpoint=tmp_path / "o.pt")
@@ -203,7 +214,11 @@ def test_claims_are_computed_from_the_data():
                      ("copy_last", start, h, 0.0028 * h)]
     samples = pd.DataFrame(rows, columns=["model", "start", "horizon", "mse"])
     table = V.claims(samples)
-    assert table["held"].tolist() == [False, True, True, True]  # h=3: one-step 0.009 > copy-last 0.0084
+    # h=3: one-step 0.009 > copy-last 0.0084; its ratio to copy-last rises 0.36 -> 1.43
+    assert table["held"].tolist() == [False, True, True, True, True]
+    copy_like = samples.copy()
+    copy_like.loc[copy_like["model"] == "one_step", "mse"] = copy_like.loc[copy_like["model"] == "copy_last", "mse"].values
+    assert not V.claims(copy_like)["held"].iloc[1]  # growing like copy-last is not degrading
     swapped = samples.replace({"one_step": "multi_step", "multi_step": "one_step"})
     assert not V.claims(swapped)["held"].iloc[2]
     assert "does NOT hold" in V.claims_sentence(table, "smoke")
