@@ -5,7 +5,7 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -14,6 +14,9 @@ import tqdm
 
 from .config import ATARI_APPENDIX, TARGETS, NotebookSpec, Param, ParameterError, output_root
 from .results import atomic_path, write_json
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 ENV_ID = "ALE/Breakout-v5"
 NOOP, FIRE, RIGHT, LEFT = 0, 1, 2, 3
