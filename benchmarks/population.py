@@ -1,7 +1,8 @@
 """Benchmark: a population of R runs in lockstep against R solo runs, and model-training throughput.
 
 Not a test: it prints ratios measured in this one run. Usage: python benchmarks/population.py
-(make benchmark). The last line reads "population speed-up at R=50: <x>x".
+(make benchmark). The last line reads "population speed-up at R=50: <x>x"; the line before it
+repeats the largest R on one thread, to show how the ratio depends on the cores available.
 """
 from __future__ import annotations
 
@@ -123,6 +124,15 @@ def main() -> None:
         print(f"  R={runs:<3} population {together:7.1f} s   {runs} solo runs {apart:7.1f} s   "
               f"speed-up {speedup[runs]:5.1f}x", flush=True)
     last = max(speedup)
+    threads = torch.get_num_threads()
+    if threads > 1:
+        # Where the time goes: a population this large is compute-bound and uses every core,
+        # a solo run is bound by per-operation overhead and does not, so the ratio grows with cores.
+        torch.set_num_threads(1)
+        together, apart = population_vs_solo(last, cfg)
+        torch.set_num_threads(threads)
+        print(f"  R={last:<3} with 1 thread: population {together:7.1f} s   {last} solo runs {apart:7.1f} s   "
+              f"speed-up {apart / together:5.1f}x (with {threads} threads: {speedup[last]:.1f}x)")
     print(f"population speed-up at R={last}: {speedup[last]:.1f}x")
 
 

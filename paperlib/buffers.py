@@ -9,6 +9,15 @@ from .envs import Episodes
 from .rng import RunStreams
 
 
+def encode_actions(actions: torch.Tensor, n_actions: int) -> torch.Tensor:
+    """Concatenated one-hot actions, one slot per step, zeros where the action is -1 (no action).
+
+    actions (..., L) int -> (..., L * n_actions) float. This is the natural encoding the paper
+    leaves open: T̂ˡ sees slots 1..l filled and slots l+1..n zero.
+    """
+    return (actions.unsqueeze(-1) == torch.arange(n_actions)).to(torch.float32).flatten(-2)
+
+
 class Windows:
     """Sampled training windows (runs, heads, batch): start state, l actions, the state l steps on.
 
@@ -54,6 +63,14 @@ class Windows:
         offs = torch.arange(self.max_len)
         return torch.where(offs < self.length[None, :, None, None], acts, torch.full_like(acts, -1))
 
+    def action_onehots(self, n_actions: int) -> torch.Tensor:
+        """(R, H, B, max_len * n_actions) one-hot a_t…a_{t+max_len−1}, zeros past the episode's end.
+
+        Unlike ``actions`` these are not cut at each window's length l: a model whose head l may
+        see only l actions masks the rest itself (this is one lookup in a table cached until ``add``).
+        """
+        return self._take(self._buffer.action_onehots(self.max_len, n_actions), self._first)
+
 
 class PopulationBuffer:
     """R circular replay buffers of transitions, each remembering how far its episode runs on.
@@ -76,6 +93,7 @@ class PopulationBuffer:
         self.size = torch.zeros(runs, dtype=torch.int64)
         self._starts: dict[tuple[int, ...], tuple[torch.Tensor, torch.Tensor]] = {}
         self._action_windows: dict[int, torch.Tensor] = {}
+        self._action_onehots: dict[tuple[int, int], torch.Tensor] = {}
 
     def add(self, ep: Episodes) -> None:
         """Append each run's episode (all runs at once)."""
@@ -97,6 +115,7 @@ class PopulationBuffer:
         self.size = torch.clamp(self.size + ep.lengths, max=self.capacity)
         self._starts.clear()
         self._action_windows.clear()
+        self._action_onehots.clear()
 
     def _valid_starts(self, lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The valid window starts of each run and length, packed first (R, H, C), and their count
@@ -118,6 +137,13 @@ class PopulationBuffer:
             inside = offs[None, None, :] < self.steps_left[:, :, None]
             self._action_windows[max_len] = torch.where(inside, table, torch.full_like(table, -1))
         return self._action_windows[max_len]
+
+    def action_onehots(self, max_len: int, n_actions: int) -> torch.Tensor:
+        """``action_windows(max_len)`` one-hot encoded, (R, C, max_len * n_actions); cached until ``add``."""
+        key = (max_len, n_actions)
+        if key not in self._action_onehots:
+            self._action_onehots[key] = encode_actions(self.action_windows(max_len), n_actions)
+        return self._action_onehots[key]
 
     def occupied(self) -> torch.Tensor:
         """(R, C) True for slots holding a transition."""

@@ -10,19 +10,10 @@ from typing import Sequence
 import torch
 import torch.nn.functional as F
 
-from .buffers import PopulationBuffer, Windows
+from .buffers import PopulationBuffer, Windows, encode_actions
 from .config import TARGETS, Param
 from .nets import StackedAdam, StackedMLP
 from .rng import RunStreams
-
-
-def encode_actions(actions: torch.Tensor, n_actions: int) -> torch.Tensor:
-    """Concatenated one-hot actions, one slot per step, zeros where the action is -1 (no action).
-
-    actions (..., L) int -> (..., L * n_actions) float. This is the natural encoding the paper
-    leaves open: T̂ˡ sees slots 1..l filled and slots l+1..n zero.
-    """
-    return (actions.unsqueeze(-1) == torch.arange(n_actions)).to(torch.float32).flatten(-2)
 
 
 def fit(model, buffer: PopulationBuffer, episode: int, lengths: Sequence[int] | torch.Tensor,
@@ -70,15 +61,22 @@ class TransitionModel:
         R, H = streams.runs, len(self.horizons)
         self.state_mean, self.state_std = torch.zeros(R, obs_dim), torch.ones(R, obs_dim)
         self.target_mean, self.target_std = torch.zeros(R, H, obs_dim), torch.ones(R, H, obs_dim)
+        # Head l sees action slots 0..l−1 only (slots past l are zeroed, whatever they hold).
+        slot_of = torch.arange(self.slots).repeat_interleave(n_actions)
+        self.slot_mask = (slot_of[None, :] < self.horizons[:, None]).float()[:, None]  # (H, 1, slots·A)
         self.low = torch.full((obs_dim,), -float("inf")) if low is None else torch.as_tensor(low).float()
         self.high = torch.full((obs_dim,), float("inf")) if high is None else torch.as_tensor(high).float()
         self.updates = 0
 
     # -- the function itself ------------------------------------------------------------------
+    def _inputs(self, start: torch.Tensor, onehots: torch.Tensor) -> torch.Tensor:
+        """start (R, H, B, d) raw, one-hot action slots (R, H, B, slots·A) -> network input."""
+        x = (start - self.state_mean[:, None, None]) / self.state_std[:, None, None]
+        return torch.cat([x, onehots * self.slot_mask], -1)
+
     def _heads(self, start: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """start (R, H, B, d) raw, actions (R, H, B, slots) -> predicted s_{t+l} (R, H, B, d) raw."""
-        x = (start - self.state_mean[:, None, None]) / self.state_std[:, None, None]
-        out = self.net(torch.cat([x, encode_actions(actions, self.n_actions)], -1))
+        out = self.net(self._inputs(start, encode_actions(actions, self.n_actions)))
         out = out * self.target_std[:, :, None] + self.target_mean[:, :, None]
         return torch.clamp(start + out if self.target == "delta" else out, self.low, self.high)
 
@@ -88,8 +86,7 @@ class TransitionModel:
     # -- training -------------------------------------------------------------------------------
     def loss(self, w: Windows) -> torch.Tensor:
         """Sum over runs and horizons of the mean squared error in standardised target units."""
-        x = (w.start - self.state_mean[:, None, None]) / self.state_std[:, None, None]
-        pred = self.net(torch.cat([x, encode_actions(w.actions, self.n_actions)], -1))
+        pred = self.net(self._inputs(w.start, w.action_onehots(self.n_actions)))
         goal = (self._raw_target(w) - self.target_mean[:, :, None]) / self.target_std[:, :, None]
         per_head = ((pred - goal) ** 2).mean((2, 3))  # (R, H)
         return (per_head * w.valid).sum()
@@ -158,10 +155,8 @@ class MultiStepModel(TransitionModel):
         R, B = actions.shape[:2]
         padded = torch.full((R, B, self.slots), -1, dtype=torch.int64)
         padded[..., :L] = actions
-        uses = torch.arange(self.slots)[None, :] < self.horizons[:, None]  # head l sees slots < l
-        per_head = torch.where(uses[None, :, None, :], padded[:, None], -1)
         start = state[:, None].expand(-1, self.slots, -1, -1)
-        return self._heads(start, per_head)[:, :L]
+        return self._heads(start, padded[:, None].expand(-1, self.slots, -1, -1))[:, :L]
 
 
 class RewardModel:

@@ -9,6 +9,43 @@ import torch
 from .rng import RunStreams
 
 
+class _StackedForward(torch.autograd.Function):
+    """h_{i+1} = ReLU(b_i + h_i W_i) (no ReLU on the last layer) on (G, batch, ·) stacks, backward by hand.
+
+    The same maths as autograd through ``baddbmm`` and ``relu``, in about 60% of its time on a
+    large population, which is memory-bound on a CPU: ReLU and its gradient run in place, and the
+    bias gradients are plain sums over the batch rather than autograd's reduction of a broadcast.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, *params: torch.Tensor) -> torch.Tensor:
+        n = len(params) // 2
+        weights, biases = params[:n], params[n:]
+        inputs, h = [], x
+        for i, (w, b) in enumerate(zip(weights, biases)):
+            inputs.append(h)
+            h = torch.baddbmm(b, h, w)
+            if i < n - 1:
+                h.relu_()
+        ctx.save_for_backward(*inputs, *weights)
+        return h
+
+    @staticmethod
+    def backward(ctx, g: torch.Tensor):
+        saved = ctx.saved_tensors
+        n = len(saved) // 2
+        inputs, weights = saved[:n], saved[n:]
+        grad_w, grad_b = [None] * n, [None] * n
+        for i in reversed(range(n)):
+            grad_w[i] = torch.bmm(inputs[i].transpose(1, 2), g)
+            grad_b[i] = g.sum(1, keepdim=True)
+            if i > 0 or ctx.needs_input_grad[0]:
+                g = torch.bmm(g, weights[i].transpose(1, 2))
+                if i > 0:  # through the ReLU: zero where its output was zero (autograd's own kernel)
+                    torch.ops.aten.threshold_backward.grad_input(g, inputs[i], 0, grad_input=g)
+        return (g if ctx.needs_input_grad[0] else None, *grad_w, *grad_b)
+
+
 class StackedMLP:
     """``runs × heads`` independent MLPs with ReLU hidden layers, weights stacked as (G, in, out).
 
@@ -33,12 +70,7 @@ class StackedMLP:
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         runs, heads = x.shape[0], x.shape[1]
-        h = x.reshape(runs * heads, x.shape[2], x.shape[3])
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            h = torch.baddbmm(b, h, w)
-            if i < last:
-                h = torch.relu(h)
+        h = _StackedForward.apply(x.reshape(runs * heads, x.shape[2], x.shape[3]), *self.weights, *self.biases)
         return h.reshape(runs, heads, h.shape[1], h.shape[2])
 
     def state_dict(self) -> dict[str, torch.Tensor]:
@@ -57,7 +89,9 @@ class StackedAdam:
     """Adam (Kingma & Ba) over stacked parameters, with a step size per run.
 
     Adam is elementwise, so on stacked weights it is exactly one independent Adam per run,
-    provided each run's loss is summed (not averaged) into the population loss.
+    provided each run's loss is summed (not averaged) into the population loss. The step runs
+    torch's fused Adam kernel (the one behind ``torch.optim.Adam(fused=True)``) once per block of
+    consecutive runs that share a step size: one call for a whole population at one step size.
     """
 
     def __init__(self, params: Sequence[torch.Tensor], lr: float | Sequence[float], runs: int,
@@ -68,10 +102,17 @@ class StackedAdam:
             lr_t = lr_t.expand(runs)
         if lr_t.numel() != runs:
             raise ValueError(f"parameter 'lr' has {lr_t.numel()} values: expected 1 or one per run ({runs})")
+        bad = [p.shape for p in self.params if p.shape[0] % runs]
+        if bad:
+            raise ValueError(f"parameters of shapes {bad} have no leading run axis of {runs} runs")
         self.lr = lr_t.clone()
         self.runs, self.betas, self.eps, self.t = runs, betas, eps, 0
         self.m = [torch.zeros_like(p) for p in self.params]
         self.v = [torch.zeros_like(p) for p in self.params]
+        # Blocks [a, b) of consecutive runs with one step size.
+        values = self.lr.tolist()
+        edges = [0] + [r for r in range(1, runs) if values[r] != values[r - 1]] + [runs]
+        self.blocks = [(a, b, values[a]) for a, b in zip(edges[:-1], edges[1:])]
 
     def zero_grad(self) -> None:
         for p in self.params:
@@ -80,16 +121,17 @@ class StackedAdam:
     @torch.no_grad()
     def step(self) -> None:
         self.t += 1
+        live = [i for i, p in enumerate(self.params) if p.grad is not None]
         b1, b2 = self.betas
-        c1, c2 = 1 - b1 ** self.t, 1 - b2 ** self.t
-        for p, m, v in zip(self.params, self.m, self.v):
-            if p.grad is None:
-                continue
-            g = p.grad
-            m.mul_(b1).add_(g, alpha=1 - b1)
-            v.mul_(b2).addcmul_(g, g, value=1 - b2)
-            lr = self.lr.repeat_interleave(p.shape[0] // self.runs).view(-1, *([1] * (p.dim() - 1)))
-            p.addcdiv_(m * (lr / c1), (v / c2).sqrt_().add_(self.eps), value=-1.0)
+        for a, b, lr in self.blocks:
+            def rows(t: torch.Tensor) -> torch.Tensor:  # runs a..b-1 of a stacked tensor (a view)
+                k = t.shape[0] // self.runs
+                return t if (a, b) == (0, self.runs) else t[a * k:b * k]
+            torch._fused_adam_([rows(self.params[i].detach()) for i in live],
+                               [rows(self.params[i].grad) for i in live],
+                               [rows(self.m[i]) for i in live], [rows(self.v[i]) for i in live], [],
+                               [torch.tensor(float(self.t)) for _ in live], lr=lr, beta1=b1, beta2=b2,
+                               weight_decay=0.0, eps=self.eps, amsgrad=False, maximize=False)
 
     def minimise(self, loss: torch.Tensor) -> None:
         self.zero_grad()

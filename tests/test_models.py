@@ -68,6 +68,20 @@ def test_one_step_rollout_feeds_predictions_back_and_multi_step_does_not():
     assert not torch.allclose(multi.predict(s + 1, acts)[:, 1], base[:, 1])
 
 
+def test_training_inputs_show_head_l_only_its_first_l_actions():
+    """The loss reads one-hot action windows from the buffer's table, uncut; the model's slot mask
+    must give exactly the input of the per-head cut actions (slots ≥ l empty)."""
+    buffer = PopulationBuffer(2, 300, 2)
+    for e in range(3):
+        buffer.add(linear_episodes(2, 40, seed=e))
+    model = MultiStepModel(RunStreams([0, 1]), 2, 2, horizon=6, hidden=8, lr=1e-3, batches=1, batch_size=16)
+    w = buffer.sample_windows(model.streams, ("test", 0), model.horizons, 16, model.slots)
+    table = model._inputs(w.start, w.action_onehots(2))
+    cut = model._inputs(w.start, encode_actions(w.actions, 2))
+    assert torch.equal(table, cut)
+    assert not torch.equal(w.action_onehots(2), encode_actions(w.actions, 2))  # the mask did the cutting
+
+
 def test_windows_never_cross_an_episode_boundary():
     runs, cap = 2, 97  # a capacity that wraps mid-episode
     buffer = PopulationBuffer(runs, cap, 2)
