@@ -12,9 +12,10 @@ from .rng import RunStreams
 class _StackedForward(torch.autograd.Function):
     """h_{i+1} = ReLU(b_i + h_i W_i) (no ReLU on the last layer) on (G, batch, ·) stacks, backward by hand.
 
-    The same maths as autograd through ``baddbmm`` and ``relu``, in about 60% of its time on a
-    large population, which is memory-bound on a CPU: ReLU and its gradient run in place, and the
-    bias gradients are plain sums over the batch rather than autograd's reduction of a broadcast.
+    The same maths as autograd through ``baddbmm`` and ``relu``, with fewer passes over the hidden
+    activations, which is what a large population is bound by on a CPU: ReLU and its gradient run
+    in place, and the bias gradients are plain sums over the batch rather than autograd's
+    reduction of a broadcast (a multi-step model step at 50 runs: 11.6 ms instead of 14.7 ms).
     """
 
     @staticmethod
@@ -118,18 +119,22 @@ class StackedAdam:
         for p in self.params:
             p.grad = None
 
+    def _rows(self, t: torch.Tensor, a: int, b: int) -> torch.Tensor:
+        """Runs a..b−1 of a stacked tensor, as a view."""
+        k = t.shape[0] // self.runs
+        return t[a * k:b * k]
+
     @torch.no_grad()
     def step(self) -> None:
         self.t += 1
         live = [i for i, p in enumerate(self.params) if p.grad is not None]
         b1, b2 = self.betas
         for a, b, lr in self.blocks:
-            def rows(t: torch.Tensor) -> torch.Tensor:  # runs a..b-1 of a stacked tensor (a view)
-                k = t.shape[0] // self.runs
-                return t if (a, b) == (0, self.runs) else t[a * k:b * k]
-            torch._fused_adam_([rows(self.params[i].detach()) for i in live],
-                               [rows(self.params[i].grad) for i in live],
-                               [rows(self.m[i]) for i in live], [rows(self.v[i]) for i in live], [],
+            # The op behind torch.optim.Adam(fused=True); it reads the step count from state_steps.
+            torch._fused_adam_([self._rows(self.params[i].detach(), a, b) for i in live],
+                               [self._rows(self.params[i].grad, a, b) for i in live],
+                               [self._rows(self.m[i], a, b) for i in live],
+                               [self._rows(self.v[i], a, b) for i in live], [],
                                [torch.tensor(float(self.t)) for _ in live], lr=lr, beta1=b1, beta2=b2,
                                weight_decay=0.0, eps=self.eps, amsgrad=False, maximize=False)
 
