@@ -51,7 +51,7 @@ def training_throughput(runs: int, horizon: int, steps: int, env_id: str = "Cart
     model.refresh_statistics(buffer, 0)
     members = runs * horizon
     w = buffer.sample_windows(model.streams, ("bench", 0), model.horizons, B, horizon)
-    _ = w.start, w.end, w.actions  # gather once: every variant trains on the same tensors
+    _ = w.start, w.end  # gather the states once; the model's step still looks up its action slots
     out = {}
 
     def timed(step, n) -> float:

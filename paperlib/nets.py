@@ -16,6 +16,7 @@ class _StackedForward(torch.autograd.Function):
     activations, which is what a large population is bound by on a CPU: ReLU and its gradient run
     in place, and the bias gradients are plain sums over the batch rather than autograd's
     reduction of a broadcast (a multi-step model step at 50 runs: 11.6 ms instead of 14.7 ms).
+    First derivatives only: a double backward (``create_graph=True``) fails on the in-place kernel.
     """
 
     @staticmethod
@@ -93,6 +94,7 @@ class StackedAdam:
     provided each run's loss is summed (not averaged) into the population loss. The step runs
     torch's fused Adam kernel (the one behind ``torch.optim.Adam(fused=True)``) once per block of
     consecutive runs that share a step size: one call for a whole population at one step size.
+    Step sizes are fixed at construction; one step count serves all parameters.
     """
 
     def __init__(self, params: Sequence[torch.Tensor], lr: float | Sequence[float], runs: int,
@@ -103,9 +105,10 @@ class StackedAdam:
             lr_t = lr_t.expand(runs)
         if lr_t.numel() != runs:
             raise ValueError(f"parameter 'lr' has {lr_t.numel()} values: expected 1 or one per run ({runs})")
-        bad = [p.shape for p in self.params if p.shape[0] % runs]
-        if bad:
-            raise ValueError(f"parameters of shapes {bad} have no leading run axis of {runs} runs")
+        bad = [tuple(p.shape) for p in self.params if p.shape[0] % runs or not p.is_contiguous()]
+        if bad:  # the fused kernel works on flat memory, run by run
+            raise ValueError(f"parameter 'params': tensors of shapes {bad} are not contiguous or have no "
+                             f"leading axis of {runs} runs")
         self.lr = lr_t.clone()
         self.runs, self.betas, self.eps, self.t = runs, betas, eps, 0
         self.m = [torch.zeros_like(p) for p in self.params]
@@ -126,13 +129,16 @@ class StackedAdam:
 
     @torch.no_grad()
     def step(self) -> None:
-        self.t += 1
         live = [i for i, p in enumerate(self.params) if p.grad is not None]
+        if not live:
+            return
+        self.t += 1
+        grads = [self.params[i].grad.contiguous() for i in live]  # as laid out as the parameters
         b1, b2 = self.betas
         for a, b, lr in self.blocks:
             # The op behind torch.optim.Adam(fused=True); it reads the step count from state_steps.
             torch._fused_adam_([self._rows(self.params[i].detach(), a, b) for i in live],
-                               [self._rows(self.params[i].grad, a, b) for i in live],
+                               [self._rows(g, a, b) for g in grads],
                                [self._rows(self.m[i], a, b) for i in live],
                                [self._rows(self.v[i], a, b) for i in live], [],
                                [torch.tensor(float(self.t)) for _ in live], lr=lr, beta1=b1, beta2=b2,

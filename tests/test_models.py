@@ -75,11 +75,13 @@ def test_training_inputs_show_head_l_only_its_first_l_actions():
     for e in range(3):
         buffer.add(linear_episodes(2, 40, seed=e))
     model = MultiStepModel(RunStreams([0, 1]), 2, 2, horizon=6, hidden=8, lr=1e-3, batches=1, batch_size=16)
-    w = buffer.sample_windows(model.streams, ("test", 0), model.horizons, 16, model.slots)
-    table = model._inputs(w.start, w.action_onehots(2))
-    cut = model._inputs(w.start, encode_actions(w.actions, 2))
-    assert torch.equal(table, cut)
-    assert not torch.equal(w.action_onehots(2), encode_actions(w.actions, 2))  # the mask did the cutting
+    for e in range(3):  # the buffer's table must follow each new episode
+        w = buffer.sample_windows(model.streams, ("test", e), model.horizons, 16, model.slots)
+        x = (w.start - model.state_mean[:, None, None]) / model.state_std[:, None, None]
+        cut = torch.cat([x, encode_actions(w.actions, 2)], -1)  # slots ≥ l are -1: no action
+        assert torch.equal(model._inputs(w.start, w.action_onehots(2)), cut)
+        assert not torch.equal(w.action_onehots(2), encode_actions(w.actions, 2))  # the mask did the cutting
+        buffer.add(linear_episodes(2, 40, seed=10 + e))
 
 
 def test_windows_never_cross_an_episode_boundary():

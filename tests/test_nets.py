@@ -33,6 +33,23 @@ def test_stacked_mlp_gradients_equal_autograd(sizes):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
 
 
+def test_stacked_mlp_backward_with_a_fixed_input_and_a_broadcast_upstream_gradient():
+    """A mean loss sends an expanded (stride-0) gradient; it must come out unchanged, as autograd's does."""
+    net = StackedMLP(RunStreams([3, 4]), "net", (4, 8, 2), heads=3)
+    x = torch.randn(2, 3, 5, 4)  # no gradient wanted for the input
+    upstream = []
+    out = net(x)
+    out.register_hook(lambda g: upstream.append(g) or None)  # the tensor itself, read after backward
+    out.mean().backward()
+    ours = [p.grad.clone() for p in net.parameters()]
+    for p in net.parameters():
+        p.grad = None
+    reference_mlp(x, net.weights, net.biases).mean().backward()
+    for a, b in zip(ours, [p.grad for p in net.parameters()]):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
+    assert torch.equal(upstream[0], torch.full_like(out, 1 / out.numel()))
+
+
 def test_stacked_adam_is_one_torch_adam_per_run_with_its_own_step_size():
     runs, heads = 4, 2
     lrs = [1e-2, 1e-2, 1e-3, 3e-2]  # three blocks of runs, one with two runs
@@ -63,3 +80,10 @@ def test_stacked_adam_rejects_a_step_size_per_run_of_the_wrong_length():
     w = torch.zeros(4, 2, 2, requires_grad=True)
     with pytest.raises(ValueError, match="'lr'"):
         StackedAdam([w], [1e-3, 1e-3, 1e-3], runs=2)
+
+
+def test_stacked_adam_step_without_gradients_changes_nothing():
+    w = torch.ones(2, 1, 3, requires_grad=True)
+    opt = StackedAdam([w], 1e-3, 2)
+    opt.step()
+    assert torch.equal(w, torch.ones(2, 1, 3)) and opt.t == 0
