@@ -316,9 +316,8 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
     if device.type == "cuda":
         torch.cuda.synchronize()
     seconds = time.perf_counter() - start
-    per_update = batch_starts
-    result = TrainResult(kind=kind, steps=p.train_steps, batch_starts=batch_starts, target_frames=per_update,
-                         seconds=seconds, frames_per_second=p.train_steps * per_update / seconds,
+    result = TrainResult(kind=kind, steps=p.train_steps, batch_starts=batch_starts, target_frames=batch_starts,
+                         seconds=seconds, frames_per_second=p.train_steps * batch_starts / seconds,
                          device=str(device), losses=losses.cpu().tolist())
     net.eval()
     save_torch({"key": _jsonable(key), "state": net.state_dict(), "result": asdict(result)}, path)
