@@ -23,6 +23,7 @@ test: $(STAMP)
 
 benchmark: $(STAMP)
 	$(BIN)/python benchmarks/population.py
+	$(BIN)/python benchmarks/planning.py
 
 clean-venv:
 	rm -rf $(VENV)

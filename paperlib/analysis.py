@@ -132,6 +132,127 @@ def describe_claims(claims: pd.DataFrame, preset: str) -> str:
     """A plain-language verdict for each claim, written from the data."""
     lines = []
     for row in claims.itertuples():
-        verdict = "HOLDS" if row.held else "DOES NOT HOLD"
+        verdict = ("NOT TESTABLE" if not getattr(row, "testable", True) else
+                   "HOLDS" if row.held else "DOES NOT HOLD")
         lines.append(f"[{row.env_id}, {row.scope}] {row.claim}: {verdict} at preset {preset!r} ({row.evidence}).")
     return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# Planning (paper Fig. 4): return AUC by critic and horizon, and the paper's claims about it.
+# --------------------------------------------------------------------------------------------
+SMALL_HORIZON = 3  # "small values of horizon" in the paper's Acrobot exception: n <= 3, stated before any run
+
+
+def planning_auc(returns: pd.DataFrame) -> pd.DataFrame:
+    """The paper's "area under the curve" of returns: per (env, critic, horizon, run), the mean over episodes."""
+    keys = ["env_id", "critic", "horizon", "run"]
+    return returns.groupby(keys, as_index=False)["return"].mean().rename(columns={"return": "auc"})
+
+
+def planning_auc_summary(returns: pd.DataFrame) -> pd.DataFrame:
+    """Return AUC per (env, critic, horizon): mean over runs with a 95% confidence interval."""
+    auc = planning_auc(returns)
+    return auc.groupby(["env_id", "critic", "horizon"])["auc"].apply(mean_ci).unstack().reset_index()
+
+
+def best_horizons(returns: pd.DataFrame) -> dict[tuple[str, str], int]:
+    """(env, critic) -> the horizon with the highest mean return AUC (model_free: 0)."""
+    s = planning_auc_summary(returns)
+    best = s.loc[s.groupby(["env_id", "critic"])["mean"].idxmax()]
+    return {(r.env_id, r.critic): int(r.horizon) for r in best.itertuples()}
+
+
+def diagnostics_summary(diagnostics: pd.DataFrame) -> pd.DataFrame:
+    """Per (env, critic, horizon), over the second half of the episodes and all runs: the critic's mean
+    value against the mean true discounted return, and each model's held-out error."""
+    late = second_half(diagnostics)
+    cols = [c for c in ("value_mean", "return_mean", "reward_mse", "termination_auroc", "termination_brier",
+                        "termination_p_mean", "transition_mse") if c in late]
+    out = late.groupby(["env_id", "critic", "horizon"])[cols].mean().reset_index()
+    out["value_over_return"] = out["value_mean"] / out["return_mean"]
+    return out
+
+
+def _interval(values: np.ndarray, level: float) -> tuple[float, float, float]:
+    s = mean_ci(pd.Series(values), level)
+    return float(s["mean"]), float(s["mean"] - s["ci95"]), float(s["mean"] + s["ci95"])
+
+
+def _claim_row(env_id: str, claim: str, statistic: str, per_run: np.ndarray | None, level: float,
+               holds_if: str, evidence: str) -> dict:
+    """One claim: the per-run statistic's mean and its t interval at ``level``; ``holds_if`` is
+    "above" (the interval lies above 0) or "not above" (it does not)."""
+    row = {"env_id": env_id, "scope": "all episodes", "claim": claim, "statistic": statistic, "level": level}
+    if per_run is None or len(per_run) < 2:
+        return {**row, "estimate": np.nan, "ci_low": np.nan, "ci_high": np.nan, "held": False, "testable": False,
+                "evidence": evidence or "not testable here: fewer than 2 runs or no horizon in scope"}
+    est, lo, hi = _interval(per_run, level)
+    held = lo > 0 if holds_if == "above" else not lo > 0
+    return {**row, "estimate": est, "ci_low": lo, "ci_high": hi, "held": bool(held), "testable": True,
+            "evidence": f"{evidence}; mean {est:.4g}, {level:.1%} CI [{lo:.4g}, {hi:.4g}] over {len(per_run)} runs"}
+
+
+def planning_claims(returns: pd.DataFrame, small_horizon: int = SMALL_HORIZON) -> pd.DataFrame:
+    """The paper's Fig. 4 claims, one row per (env, claim), each one statistic per run (paired by run
+    seed) with a t confidence interval over runs; fixed before any data was seen:
+
+    1. multi-step planning beats model-free: AUC(multi_step, n*) − AUC(model_free), n* the multi-step
+       horizon of highest mean AUC; the interval is Bonferroni-corrected over the N horizons
+       (level 1 − 0.05/N) because n* is picked from the same data. Holds if it lies above 0.
+    2. multi-step beats one-step planning, except on Acrobot at small horizons: the mean over the
+       horizons in scope of AUC(multi_step, n) − AUC(one_step, n); in scope are n >= 2 (at n = 1
+       both plan with the same one-step estimator T̂¹), and on Acrobot n > ``small_horizon``. 95%;
+       above 0.
+    3. one-step planning rarely beats model-free: the mean over all horizons of
+       AUC(one_step, n) − AUC(model_free). Holds unless its 95% interval lies above 0 (a claim of
+       absence: few runs make it easier to hold).
+    4. the multi-step AUC is an inverted U in n: with n* the interior horizon (neither the smallest
+       nor the largest) of highest mean AUC, the per-run minimum of AUC(n*) − AUC(n_min) and
+       AUC(n*) − AUC(n_max); Bonferroni over the interior horizons. Holds if it lies above 0.
+    """
+    auc = planning_auc(returns)
+    rows = []
+    for env_id, a in auc.groupby("env_id"):
+        table = a.pivot_table(index="run", columns=["critic", "horizon"], values="auc")
+        has = {c for c, _ in table.columns}
+        ms = sorted(h for c, h in table.columns if c == "multi_step")
+        os_ = sorted(h for c, h in table.columns if c == "one_step")
+
+        def col(critic: str, h: int) -> np.ndarray:
+            return table[(critic, h)].to_numpy()
+
+        mf = col("model_free", 0) if "model_free" in has else None
+        # 1.
+        if ms and mf is not None:
+            best = max(ms, key=lambda h: col("multi_step", h).mean())
+            rows.append(_claim_row(env_id, "multi-step planning beats model-free",
+                                   "AUC(multi_step, best n) - AUC(model_free)", col("multi_step", best) - mf,
+                                   1 - 0.05 / len(ms), "above", f"best multi-step horizon n = {best}"))
+        else:
+            rows.append(_claim_row(env_id, "multi-step planning beats model-free", "", None, 0.95, "above", ""))
+        # 2.
+        lowest = small_horizon + 1 if env_id.startswith("Acrobot") else 2
+        scope = [h for h in ms if h in os_ and h >= lowest]
+        diff = (np.mean([col("multi_step", h) - col("one_step", h) for h in scope], axis=0) if scope else None)
+        rows.append(_claim_row(env_id, "multi-step planning beats one-step planning (paper: except on Acrobot at "
+                                       "small horizons)", "mean over n in scope of AUC(multi_step) - AUC(one_step)",
+                               diff, 0.95, "above", f"horizons in scope: {scope}" if scope else ""))
+        # 3.
+        diff = np.mean([col("one_step", h) - mf for h in os_], axis=0) if os_ and mf is not None else None
+        rows.append(_claim_row(env_id, "one-step planning rarely beats model-free",
+                               "mean over n of AUC(one_step) - AUC(model_free)", diff, 0.95, "not above",
+                               f"horizons {os_}; holds unless the interval lies above 0" if os_ else ""))
+        # 4.
+        interior = ms[1:-1]
+        if interior:
+            best = max(interior, key=lambda h: col("multi_step", h).mean())
+            per_run = np.minimum(col("multi_step", best) - col("multi_step", ms[0]),
+                                 col("multi_step", best) - col("multi_step", ms[-1]))
+            rows.append(_claim_row(env_id, "multi-step AUC is an inverted U in the horizon",
+                                   f"min(AUC(n*) - AUC(n={ms[0]}), AUC(n*) - AUC(n={ms[-1]}))", per_run,
+                                   1 - 0.05 / len(interior), "above", f"best interior horizon n* = {best}"))
+        else:
+            rows.append(_claim_row(env_id, "multi-step AUC is an inverted U in the horizon", "", None, 0.95, "above",
+                                   "not testable here: needs at least 3 multi-step horizons"))
+    return pd.DataFrame(rows)

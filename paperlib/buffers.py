@@ -1,6 +1,7 @@
 """Replay buffers for a population: one circular buffer per run, stored as stacked tensors."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import cached_property
 
 import torch
@@ -16,6 +17,21 @@ def encode_actions(actions: torch.Tensor, n_actions: int) -> torch.Tensor:
     leaves open: T̂ˡ sees slots 1..l filled and slots l+1..n zero.
     """
     return (actions.unsqueeze(-1) == torch.arange(n_actions)).to(torch.float32).flatten(-2)
+
+
+@dataclass
+class Lookahead:
+    """Up to n real steps on from each window's start, stopping at its episode's end.
+
+    ``rewards[..., j]`` is r_{t+j} for j < ``steps`` and 0 after; ``end`` is s_{t+steps} and
+    ``terminal`` says whether it is a terminal state (False after a time-limit truncation, and
+    whenever ``steps`` = n falls inside the episode).
+    """
+
+    rewards: torch.Tensor  # (R, H, B, max n)
+    steps: torch.Tensor  # (R, H, B) int64, in 1..n of the run
+    end: torch.Tensor  # (R, H, B, d)
+    terminal: torch.Tensor  # (R, H, B) bool
 
 
 class Windows:
@@ -63,6 +79,20 @@ class Windows:
         offs = torch.arange(self.max_len)
         return torch.where(offs < self.length[None, :, None, None], acts, torch.full_like(acts, -1))
 
+    def lookahead(self, n: int | torch.Tensor) -> Lookahead:
+        """The real experience of the next n steps from each start (for n-step returns); ``n`` is an
+        int or one per run, (R,), and the fields have max(n) reward slots."""
+        buf = self._buffer
+        n = torch.as_tensor(n, dtype=torch.int64).expand(buf.runs)
+        runs = torch.arange(buf.runs)[:, None, None] * buf.capacity
+        slot = self._first - runs  # (R, H, B) slot of s_t within its run
+        steps = torch.minimum(self._take(buf.steps_left, self._first), n[:, None, None])
+        offs = torch.arange(int(n.max()))
+        ahead = runs[..., None] + (slot[..., None] + offs) % buf.capacity  # (R, H, B, n)
+        rewards = torch.where(offs < steps[..., None], self._take(buf.rewards, ahead), 0.0)
+        last = runs + (slot + steps - 1) % buf.capacity
+        return Lookahead(rewards, steps, self._take(buf.next_obs, last), self._take(buf.terminal, last))
+
     def action_onehots(self, n_actions: int) -> torch.Tensor:
         """(R, H, B, max_len * n_actions) one-hot a_t…a_{t+max_len−1}, zeros past the episode's end.
 
@@ -91,7 +121,7 @@ class PopulationBuffer:
         self.steps_left = torch.zeros(runs, capacity, dtype=torch.int64)
         self.ptr = torch.zeros(runs, dtype=torch.int64)
         self.size = torch.zeros(runs, dtype=torch.int64)
-        self._starts: dict[tuple[int, ...], tuple[torch.Tensor, torch.Tensor]] = {}
+        self._starts: dict[tuple[int, ...] | str, tuple[torch.Tensor, torch.Tensor]] = {}
         self._action_windows: dict[int, torch.Tensor] = {}
         self._action_onehots: dict[tuple[int, int], torch.Tensor] = {}
 
@@ -117,16 +147,28 @@ class PopulationBuffer:
         self._action_windows.clear()
         self._action_onehots.clear()
 
+    @staticmethod
+    def _pack(valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """valid (R, G, C) -> the valid slots of each group packed first (R, G, C), and their count (R, G)."""
+        # A stable sort on "invalid" puts the valid slots first, in slot order.
+        packed = torch.sort((~valid).to(torch.int8), dim=-1, stable=True).indices.to(torch.int32)
+        return packed, valid.sum(-1)
+
     def _valid_starts(self, lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The valid window starts of each run and length, packed first (R, H, C), and their count
         (R, H); cached until ``add``, so sampling a batch is a lookup."""
         key = tuple(lengths.tolist())
         if key not in self._starts:
             valid = self.occupied()[:, None, :] & (self.steps_left[:, None, :] >= lengths[None, :, None])
-            # A stable sort on "invalid" puts the valid slots first, in slot order.
-            packed = torch.sort((~valid).to(torch.int8), dim=-1, stable=True).indices.to(torch.int32)
-            self._starts[key] = (packed, valid.sum(-1))
+            self._starts[key] = self._pack(valid)
         return self._starts[key]
+
+    def _draw(self, packed: torch.Tensor, count: torch.Tensor, streams: RunStreams, key: tuple,
+              batch: int) -> torch.Tensor:
+        """``batch`` slots per run and group, uniformly among each group's packed slots: (R, G, B)."""
+        u = streams.uniform(key[0], *key[1:], shape=(packed.shape[1], batch), dtype=torch.float64)
+        k = (u * count[..., None]).long().clamp_(max=self.capacity - 1)  # the k-th valid slot
+        return packed.gather(-1, k).long()  # arbitrary (weighted 0) where count is 0
 
     def action_windows(self, max_len: int) -> torch.Tensor:
         """(R, C, max_len): a_i, a_{i+1}, ... from each slot to its episode's end, then -1; cached until ``add``."""
@@ -156,13 +198,26 @@ class PopulationBuffer:
         ``key`` = (stream name, counters...) addresses the draw, e.g. ("critic", episode, batch).
         """
         lengths = torch.as_tensor(lengths, dtype=torch.int64)
-        H = lengths.numel()
         max_len = int(lengths.max()) if max_len is None else max_len
         packed, count = self._valid_starts(lengths)
-        u = streams.uniform(key[0], *key[1:], shape=(H, batch), dtype=torch.float64)
-        k = (u * count[..., None]).long().clamp_(max=self.capacity - 1)  # the k-th valid slot
-        start = packed.gather(-1, k).long()  # (R, H, B); arbitrary (weighted 0) where count is 0
-        return Windows(self, start, lengths, max_len, count > 0)
+        return Windows(self, self._draw(packed, count, streams, key, batch), lengths, max_len, count > 0)
+
+    def sample_by_outcome(self, streams: RunStreams, key: tuple, batch: int) -> Windows:
+        """``batch`` transitions into a terminal state and ``batch`` others per run, as one-step
+        windows of two groups (group 0: terminal, group 1: not); a group a run's buffer lacks is
+        invalid (weight zero). Class-stratified batches for the rare terminal class."""
+        if "outcome" not in self._starts:
+            occ = self.occupied()
+            self._starts["outcome"] = self._pack(torch.stack([occ & self.terminal, occ & ~self.terminal], 1))
+        packed, count = self._starts["outcome"]
+        return Windows(self, self._draw(packed, count, streams, key, batch), torch.ones(2, dtype=torch.int64),
+                       1, count > 0)
+
+    def terminal_counts(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per run, the stored transitions into a terminal state and the others, (R,) each."""
+        occ = self.occupied()
+        pos = (occ & self.terminal).sum(1)
+        return pos, occ.sum(1) - pos
 
     def state_stats(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-run mean and std of the stored states, (R, obs_dim) each (std floored at 1e-3)."""

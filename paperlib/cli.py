@@ -1,4 +1,4 @@
-"""Command line: `paperlib list` and `paperlib reproduce` (runs the notebooks in order under papermill)."""
+"""Command line: `paperlib list`, `paperlib reproduce` (the notebooks in order under papermill), tuning sweeps."""
 from __future__ import annotations
 
 import argparse
@@ -10,9 +10,12 @@ from pathlib import Path
 from typing import Sequence
 
 from .config import CONTROL_ENV_IDS, PRESETS, NotebookSpec, ParameterError, default_preset, output_root
+from .planning import CRITICS
+from .planning_experiment import TUNING_HORIZON, TUNING_RUNS_PER_LR
 
 # Notebook order is the paper's order; each module holds its notebook's spec as SPEC.
-NOTEBOOK_MODULES: tuple[str, ...] = ("paperlib.theory", "paperlib.experiments", "paperlib.breakout")
+NOTEBOOK_MODULES: tuple[str, ...] = ("paperlib.theory", "paperlib.experiments", "paperlib.planning_experiment",
+                                     "paperlib.breakout")
 
 
 def notebook_specs() -> list[NotebookSpec]:
@@ -94,16 +97,38 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_tune_critic(args: argparse.Namespace) -> int:
-    from .experiments import TUNING_SEED, tune_critic_lr
+    from .experiments import TUNING_SEED
+    from .planning_experiment import tune_critic_lr, tuning_path
     from .results import save_csv
 
-    table = tune_critic_lr(args.env_id, args.episodes, args.runs_per_lr)
-    print(f"{args.env_id}: critic step sizes on tuning seeds (base {TUNING_SEED}), {args.episodes} episodes, "
-          f"{args.runs_per_lr} runs each\n{table.to_string(index=False)}")
-    path = Path(args.output_dir or output_root()) / "tuning" / f"critic_lr_{args.env_id}.csv"
+    table = tune_critic_lr(args.env_id, args.critic, args.episodes, args.runs_per_lr, args.horizon)
+    print(f"{args.env_id}, critic {args.critic}: critic step sizes on tuning seeds (base {TUNING_SEED})\n"
+          f"{table.to_string(index=False)}")
+    path = tuning_path(args.env_id, args.critic)
+    if args.output_dir:
+        path = Path(args.output_dir) / "tuning" / "planning" / path.name
     save_csv(table, path, vars(args) | {"func": None})
     print(f"written: {path}")
     return 0
+
+
+def cmd_check_reward_lr(args: argparse.Namespace) -> int:
+    from .planning_experiment import reward_lr_check
+    from .results import save_csv
+
+    table = reward_lr_check(args.env_id, args.lrs, args.episodes, args.runs)
+    print(table.to_string(index=False))
+    path = Path(args.output_dir or output_root()) / "tuning" / f"reward_lr_{args.env_id}.csv"
+    save_csv(table, path, vars(args) | {"func": None})
+    print(f"written: {path}")
+    return 0
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not allowed: expected an integer >= 1")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -121,10 +146,21 @@ def build_parser() -> argparse.ArgumentParser:
     p_rep.set_defaults(func=cmd_reproduce)
     p_tune = sub.add_parser("tune-critic", help="sweep the appendix's critic step sizes on tuning seeds")
     p_tune.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)
-    p_tune.add_argument("--episodes", type=int, default=200)
-    p_tune.add_argument("--runs-per-lr", type=int, default=5)
-    p_tune.add_argument("--output-dir", help="root of the results (default: outputs/)")
+    p_tune.add_argument("--critic", default="model_free", choices=CRITICS,
+                        help="the critic target whose step size is tuned (default: model_free)")
+    p_tune.add_argument("--horizon", type=_positive, default=TUNING_HORIZON,
+                        help=f"horizon n of the n-step and model-based targets (default {TUNING_HORIZON})")
+    p_tune.add_argument("--episodes", type=_positive, help="episodes per run (default: the domain's tuning budget)")
+    p_tune.add_argument("--runs-per-lr", type=_positive, default=TUNING_RUNS_PER_LR)
+    p_tune.add_argument("--output-dir", help="root of the results (default: the committed outputs/tuning/planning/)")
     p_tune.set_defaults(func=cmd_tune_critic)
+    p_rew = sub.add_parser("check-reward-lr", help="does the appendix's reward step size train under Adam?")
+    p_rew.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)
+    p_rew.add_argument("--lrs", type=float, nargs="+", default=[0.1, 0.01, 0.001])
+    p_rew.add_argument("--episodes", type=_positive, help="episodes per run (default: half the tuning budget)")
+    p_rew.add_argument("--runs", type=_positive, default=4)
+    p_rew.add_argument("--output-dir", help="root of the results (default: outputs/)")
+    p_rew.set_defaults(func=cmd_check_reward_lr)
     return parser
 
 

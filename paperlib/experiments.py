@@ -1,18 +1,20 @@
-"""The accuracy experiment (paper Fig. 3): one-step vs multi-step error by horizon while MAC learns.
+"""The population episode loop, and the accuracy experiment (paper Fig. 3) on it.
 
-Every run of the experiment is a slice of one population: R agents, R environments, R buffers
+Every run of an experiment is a slice of one population: R agents, R environments, R buffers
 and R sets of model weights, trained in lockstep, one episode at a time.
 """
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
+from typing import Any, Iterator, Sequence
 
 import pandas as pd
 import torch
 from tqdm import tqdm
 
-from .agent import MeanActorCritic
+from .agent import MeanActorCritic, TargetFn
 from .buffers import PopulationBuffer
 from .config import APPENDIX, CONTROL_ENV_IDS, TARGETS, ControlHyperparams, NotebookSpec, Param
 from .envs import EnvPopulation, Episodes, check_env_id
@@ -21,12 +23,34 @@ from .rng import RunStreams
 from .rollout import HorizonErrors, prediction_errors
 
 # Critic step size per domain, "tuned from the list" of the appendix (config.APPENDIX) by
-# `paperlib tune-critic` on the tuning seeds (TUNING_SEED), best area under the learning curve:
+# `paperlib tune-critic --critic model_free --episodes 200 --runs-per-lr 5|4|3` on the tuning
+# seeds (TUNING_SEED), best area under the learning curve (measured before the runners went
+# single-threaded, which changes results in their last bits):
 #   Cart Pole, 200 episodes, 5 runs per step size:  0.01: 209, 0.025: 241, 0.05: 218, 0.1: 184
 #   Acrobot, 100 episodes, 4 runs:  0.0005: -493, 0.001: -493, 0.0025: -372, 0.005: -499
 #   Lunar Lander, 200 episodes, 3 runs:  0.005: -210, 0.01: -177, 0.025: -190
 CRITIC_LR: dict[str, float] = {"CartPole-v1": 0.025, "Acrobot-v1": 0.0025, "LunarLander-v3": 0.01}
 TUNING_SEED = 9  # base seed of every tuning run; reported runs never use it
+
+
+# Intra-op threads of the control experiments' runners. Their tensors are small (a population of
+# a few runs does thousands of sub-millisecond operations per episode) and waking a second
+# OpenMP thread costs more than it saves: on the 2-core development machine one thread was
+# faster at every population size measured, R = 50 included (benchmarks/planning.py prints
+# it). One thread also makes a run's numbers independent of the machine's core count.
+CONTROL_THREADS = 1
+
+
+@contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run a block with ``n`` intra-op threads (None: torch's own setting), then restore it."""
+    before = torch.get_num_threads()
+    if n is not None:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def run_seeds(seed: int, runs: int) -> list[int]:
@@ -63,55 +87,75 @@ class AccuracyConfig:
 
 @dataclass
 class EpisodeRecord:
-    """What one lockstep episode produced: the episodes, and both models' errors measured on them."""
+    """What one lockstep episode produced: the episodes, and what was measured on them before training."""
 
     episode: int
     episodes: Episodes
-    errors: dict[str, HorizonErrors] = field(default_factory=dict)
+    measured: dict[str, Any] = field(default_factory=dict)
 
 
-class AccuracyExperiment:
-    """Section 4.1's protocol, one episode per ``step``:
+class PopulationExperiment:
+    """The protocol of Section 4, one lockstep episode of every run per ``step``:
 
     1. every run plays one episode with its current policy;
-    2. both models are measured on that episode, for h = 1…H (skipped at episode 0, when the
-       models have seen no data);
-    3. only then does the episode enter the buffer, and the actor-critic and both models update.
+    2. ``measure`` evaluates the learned functions on that episode (skipped at episode 0, when
+       they have seen no data), so every measurement is on data they have not trained on;
+    3. only then does the episode enter the buffer; the models update on it, then the
+       actor-critic, whose critic regresses ``target_fn`` (None: TD(0)) and may plan with them.
+
+    Subclasses set ``models`` and ``target_fn`` and override ``measure``.
     """
+
+    def __init__(self, env_id: str, seeds: Sequence[int], hp: ControlHyperparams,
+                 critic_lr: float | Sequence[float]):
+        self.hp, self.seeds = hp, list(seeds)
+        self.streams = RunStreams(self.seeds)
+        self.envs = EnvPopulation(env_id, self.seeds)
+        self.agent = MeanActorCritic(self.streams, self.envs.obs_dim, self.envs.n_actions, hp, critic_lr)
+        self.buffer = PopulationBuffer(len(self.seeds), hp.buffer_size, self.envs.obs_dim)
+        self.models: dict[str, Any] = {}
+        self.target_fn: TargetFn | None = None
+        self.episode = 0
+
+    def measure(self, ep: Episodes) -> dict[str, Any]:
+        return {}
+
+    def step(self) -> EpisodeRecord:
+        e = self.episode
+        ep = self.envs.play(lambda obs, t: self.agent.act(obs, e, t))
+        record = EpisodeRecord(e, ep, self.measure(ep) if e > 0 else {})
+        self.buffer.add(ep)
+        for model in self.models.values():
+            model.update(self.buffer, e)
+        self.agent.update(ep, self.buffer, e, self.target_fn)
+        self.episode += 1
+        return record
+
+
+class AccuracyExperiment(PopulationExperiment):
+    """Section 4.1: after each episode both models are measured on it, for h = 1…H, before training on it."""
 
     def __init__(self, cfg: AccuracyConfig, seeds: list[int] | None = None,
                  critic_lr: float | list[float] | None = None, with_models: bool = True):
         self.cfg = cfg
         hp = cfg.hp
-        self.seeds = seeds if seeds is not None else run_seeds(cfg.seed, cfg.runs)
-        self.streams = RunStreams(self.seeds)
-        self.envs = EnvPopulation(cfg.env_id, self.seeds)
-        d, A = self.envs.obs_dim, self.envs.n_actions
         lr = critic_lr if critic_lr is not None else (cfg.critic_lr or CRITIC_LR[cfg.env_id])
-        self.agent = MeanActorCritic(self.streams, d, A, hp, lr)
-        self.buffer = PopulationBuffer(len(self.seeds), hp.buffer_size, d)
-        model_lr = cfg.transition_lr or hp.transition_lr
-        common = dict(hidden=hp.transition_hidden, lr=model_lr, batches=hp.transition_batches_per_episode,
-                      batch_size=hp.transition_batch_size, target=cfg.target,
-                      low=self.envs.low, high=self.envs.high)
+        super().__init__(cfg.env_id, seeds if seeds is not None else run_seeds(cfg.seed, cfg.runs), hp, lr)
+        d, A = self.envs.obs_dim, self.envs.n_actions
+        common = transition_kwargs(hp, self.envs, cfg.target, cfg.transition_lr)
         self.models = {"one_step": OneStepModel(self.streams, d, A, **common),
                        "multi_step": MultiStepModel(self.streams, d, A, cfg.max_horizon, **common)
                        } if with_models else {}
-        self.episode = 0
 
-    def step(self) -> EpisodeRecord:
-        e = self.episode
-        ep = self.envs.play(lambda obs, t: self.agent.act(obs, e, t))
-        record = EpisodeRecord(e, ep)
-        if e > 0:
-            for name, model in self.models.items():
-                record.errors[name] = prediction_errors(model, ep, self.cfg.max_horizon)
-        self.buffer.add(ep)
-        self.agent.update(ep, self.buffer, e)
-        for model in self.models.values():
-            model.update(self.buffer, e)
-        self.episode += 1
-        return record
+    def measure(self, ep: Episodes) -> dict[str, HorizonErrors]:
+        return {name: prediction_errors(model, ep, self.cfg.max_horizon) for name, model in self.models.items()}
+
+
+def transition_kwargs(hp: ControlHyperparams, envs: EnvPopulation, target: str = "delta",
+                      lr: float | None = None) -> dict[str, Any]:
+    """The appendix's transition-function settings (its step size unless ``lr``), bounded by the observation space."""
+    return dict(hidden=hp.transition_hidden, lr=lr or hp.transition_lr, batches=hp.transition_batches_per_episode,
+                batch_size=hp.transition_batch_size, target=target, low=envs.low, high=envs.high)
 
 
 @dataclass
@@ -124,7 +168,7 @@ class AccuracyResult:
 
 def _error_rows(cfg: AccuracyConfig, rec: EpisodeRecord) -> list[pd.DataFrame]:
     frames = []
-    for model, err in rec.errors.items():
+    for model, err in rec.measured.items():
         R, H = err.mse.shape
         frames.append(pd.DataFrame({
             "env_id": cfg.env_id, "run": torch.arange(R).repeat_interleave(H).numpy(),
@@ -135,7 +179,8 @@ def _error_rows(cfg: AccuracyConfig, rec: EpisodeRecord) -> list[pd.DataFrame]:
 
 
 def run_accuracy(cfg: AccuracyConfig, progress: bool = True, seeds: list[int] | None = None,
-                 critic_lr: float | list[float] | None = None, with_models: bool = True) -> AccuracyResult:
+                 critic_lr: float | list[float] | None = None, with_models: bool = True,
+                 threads: int | None = CONTROL_THREADS) -> AccuracyResult:
     """Run the whole accuracy experiment; rows with no start state far enough from the end are dropped.
 
     ``with_models=False`` runs the actor-critic alone (its learning curve, or a step-size sweep).
@@ -146,7 +191,8 @@ def run_accuracy(cfg: AccuracyConfig, progress: bool = True, seeds: list[int] | 
     bar = tqdm(range(cfg.episodes), desc=f"{cfg.env_id} R={len(exp.seeds)} {cfg.target}",
                disable=not progress, mininterval=2.0)
     for _ in bar:
-        rec = exp.step()
+        with torch_threads(threads):
+            rec = exp.step()
         errors += _error_rows(cfg, rec)
         ep = rec.episodes
         returns.append(pd.DataFrame({"env_id": cfg.env_id, "run": range(ep.runs), "episode": rec.episode,
@@ -159,25 +205,6 @@ def run_accuracy(cfg: AccuracyConfig, progress: bool = True, seeds: list[int] | 
     return AccuracyResult(cfg, err_df, pd.concat(returns, ignore_index=True), time.perf_counter() - start)
 
 
-def tune_critic_lr(env_id: str, episodes: int, runs_per_lr: int, progress: bool = True) -> pd.DataFrame:
-    """Sweep the appendix's critic step sizes as one population, on tuning seeds only.
-
-    Returns the mean return over all episodes (area under the learning curve) and over the last
-    quarter of the episodes, per step size.
-    """
-    lrs = APPENDIX[env_id].critic_lrs
-    seeds = run_seeds(TUNING_SEED, len(lrs) * runs_per_lr)
-    per_run = [lr for lr in lrs for _ in range(runs_per_lr)]
-    cfg = AccuracyConfig(env_id=env_id, runs=len(seeds), episodes=episodes, max_horizon=1, seed=TUNING_SEED)
-    result = run_accuracy(cfg, progress, seeds=seeds, critic_lr=per_run, with_models=False)
-    df = result.returns.assign(critic_lr=lambda d: [per_run[r] for r in d["run"]])
-    per_run_auc = df.groupby(["critic_lr", "run"])["return"].mean()
-    late = df[df["episode"] >= episodes * 3 // 4].groupby(["critic_lr", "run"])["return"].mean()
-    return pd.DataFrame({"auc": per_run_auc.groupby("critic_lr").mean(),
-                         "auc_sem": per_run_auc.groupby("critic_lr").sem(),
-                         "final": late.groupby("critic_lr").mean()}).reset_index()
-
-
 # Episodes per domain for `paperlib reproduce` (the notebook's own default is the preset's value).
 # Acrobot's episodes run to the 500-step limit while its policy is poor and its model batches are
 # 8x larger, so at the quick preset it gets fewer; the paper gives no episode counts.
@@ -188,13 +215,19 @@ JOB_EPISODES = {
 }
 
 
-def _accuracy_jobs(preset: str) -> list[dict]:
+def domain_jobs(preset: str) -> list[dict]:
+    """One `paperlib reproduce` job per control domain, each in its own subfolder with its episodes."""
     jobs = []
     for env_id in CONTROL_ENV_IDS:
         job = {"subdir": env_id, "env_id": env_id}
         if env_id in JOB_EPISODES[preset]:
             job["episodes"] = JOB_EPISODES[preset][env_id]
         jobs.append(job)
+    return jobs
+
+
+def _accuracy_jobs(preset: str) -> list[dict]:
+    jobs = domain_jobs(preset)
     jobs[0]["compare_targets"] = True  # the delta/absolute comparison, on Cart Pole
     return jobs
 

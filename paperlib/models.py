@@ -5,7 +5,7 @@ Every model holds R independent sets of weights (one per run) and shares the int
 """
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -16,16 +16,14 @@ from .nets import StackedAdam, StackedMLP
 from .rng import RunStreams
 
 
-def fit(model, buffer: PopulationBuffer, episode: int, lengths: Sequence[int] | torch.Tensor,
-        max_len: int | None = None) -> float:
-    """The appendix's "batches of update per episode": ``model.batches`` Adam steps on fresh windows.
+def fit(model, sample: Callable[[int], Windows]) -> float:
+    """The appendix's "batches of update per episode": ``model.batches`` Adam steps, batch b on ``sample(b)``.
 
     Returns the mean training loss (summed over runs) over the batches.
     """
     total = 0.0
     for b in range(model.batches):
-        w = buffer.sample_windows(model.streams, (model.name, episode, b), lengths, model.batch_size, max_len)
-        loss = model.loss(w)
+        loss = model.loss(sample(b))
         model.opt.minimise(loss)
         total += float(loss.detach())
     return total / max(model.batches, 1)
@@ -64,6 +62,7 @@ class TransitionModel:
         # Head l sees action slots 0..l−1 only (slots past l are zeroed, whatever they hold).
         slot_of = torch.arange(self.slots).repeat_interleave(n_actions)
         self.slot_mask = (slot_of[None, :] < self.horizons[:, None]).float()[:, None]  # (H, 1, slots·A)
+        self._head_of = {int(h): i for i, h in enumerate(self.horizons)}
         self.low = torch.full((obs_dim,), -float("inf")) if low is None else torch.as_tensor(low).float()
         self.high = torch.full((obs_dim,), float("inf")) if high is None else torch.as_tensor(high).float()
         self.updates = 0
@@ -79,6 +78,22 @@ class TransitionModel:
         out = self.net(self._inputs(start, encode_actions(actions, self.n_actions)))
         out = out * self.target_std[:, :, None] + self.target_mean[:, :, None]
         return torch.clamp(start + out if self.target == "delta" else out, self.low, self.high)
+
+    def predict_head(self, length: int, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """The one network T̂ˡ with l = ``length``: state (R, B, d), actions (R, B, l) -> ŝ_l (R, B, d).
+
+        Only that network is evaluated, so a rollout that needs T̂¹, T̂², … in turn costs O(n).
+        """
+        i = self._head_of.get(length)
+        if i is None or actions.shape[-1] != length:
+            raise ValueError(f"parameter 'length' = {length} is not allowed: expected one of the model's "
+                             f"horizons {self.horizons.tolist()}, equal to the {actions.shape[-1]} actions given")
+        x = torch.zeros(*state.shape[:-1], self.obs_dim + self.slots * self.n_actions)
+        x[..., :self.obs_dim] = (state - self.state_mean[:, None]) / self.state_std[:, None]
+        x[..., self.obs_dim:self.obs_dim + length * self.n_actions] = encode_actions(actions, self.n_actions)
+        out = self.net(x[:, None], head=i)[:, 0]
+        out = out * self.target_std[:, i, None] + self.target_mean[:, i, None]
+        return torch.clamp(state + out if self.target == "delta" else out, self.low, self.high)
 
     def _raw_target(self, w: Windows) -> torch.Tensor:
         return w.end - w.start if self.target == "delta" else w.end
@@ -106,7 +121,8 @@ class TransitionModel:
         """The appendix's "batches of update per episode", each of ``batch_size`` windows per horizon."""
         self.refresh_statistics(buffer, episode)
         self.updates += self.batches
-        return fit(self, buffer, episode, self.horizons, self.slots)
+        return fit(self, lambda b: buffer.sample_windows(self.streams, (self.name, episode, b), self.horizons,
+                                                         self.batch_size, self.slots))
 
 
 class OneStepModel(TransitionModel):
@@ -119,7 +135,7 @@ class OneStepModel(TransitionModel):
 
     def predict(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """state (R, B, d), action (R, B) -> T̂¹(s, a) (R, B, d)."""
-        return self._heads(state[:, None], action[:, None, :, None])[:, 0]
+        return self.predict_head(1, state, action[..., None])
 
     def rollout(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """ŝ_h = T̂¹(…T̂¹(T̂¹(s₀, a₀), a₁)…, a_{h−1}) for h = 1…L; actions (R, B, L) -> (R, L, B, d)."""
@@ -182,15 +198,19 @@ class RewardModel:
 
     def update(self, buffer: PopulationBuffer, episode: int) -> float:
         self.state_mean, self.state_std = buffer.state_stats()
-        return fit(self, buffer, episode, [1])
+        return fit(self, lambda b: buffer.sample_windows(self.streams, (self.name, episode, b), [1],
+                                                         self.batch_size))
 
 
 class TerminationModel:
-    """P̂(s' is terminal), a classifier of the rare terminal states, class-balanced per run.
+    """P̂(s' is terminal | s'): a classifier trained on class-balanced batches, calibrated to the buffer.
 
-    Terminal transitions are about one in a few hundred, so the positive class is weighted by
-    (non-terminal / terminal) counts of each run's buffer: a classifier left near the base rate
-    would let every model rollout run on forever and inflate the critic's targets.
+    Terminal transitions are about one in a few hundred, so each batch holds ``batch_size``
+    terminal and ``batch_size`` non-terminal transitions of each run's buffer. A classifier trained
+    on that 50/50 mixture learns logit P(y=1 | s', balanced) = logit P(y=1 | s') − logit π, with π
+    the buffer's terminal rate; ``predict`` adds logit π back, so it returns the probability that a
+    rollout's survival weight ∏(1 − p̂ⱼ) needs. A run whose buffer holds no terminal transition
+    predicts 0: its data has never shown an episode end.
     """
 
     def __init__(self, streams: RunStreams, obs_dim: int, hidden: int, lr: float, batches: int,
@@ -200,25 +220,27 @@ class TerminationModel:
         self.net = StackedMLP(streams, name, [obs_dim, hidden, 1])
         self.opt = StackedAdam(self.net.parameters(), lr, streams.runs)
         self.state_mean, self.state_std = torch.zeros(streams.runs, obs_dim), torch.ones(streams.runs, obs_dim)
-        self.pos_weight = torch.ones(streams.runs)
+        self.prior_logit = torch.zeros(streams.runs)  # logit π per run; −inf where π = 0
 
     def logits(self, s_next: torch.Tensor) -> torch.Tensor:
+        """The classifier's logits on the balanced mixture (not calibrated): (R, B, d) -> (R, B)."""
         x = (s_next - self.state_mean[:, None]) / self.state_std[:, None]
         return self.net(x[:, None])[:, 0, :, 0]
 
     def predict(self, s_next: torch.Tensor) -> torch.Tensor:
-        """s_next (R, B, d) -> probability that s_next is terminal (R, B)."""
-        return torch.sigmoid(self.logits(s_next))
+        """s_next (R, B, d) -> calibrated probability that s_next is terminal (R, B)."""
+        return torch.sigmoid(self.logits(s_next) + self.prior_logit[:, None])
 
     def loss(self, w: Windows) -> torch.Tensor:
-        y = w.terminal[:, 0].float()
-        weight = 1 + (self.pos_weight[:, None] - 1) * y
-        bce = F.binary_cross_entropy_with_logits(self.logits(w.end[:, 0]), y, weight=weight, reduction="none")
-        return (bce.mean(1) * w.valid[:, 0]).sum()
+        """Mean cross-entropy over each group (terminal, not), summed over the groups a run has and over runs."""
+        y = w.terminal.float()  # (R, 2, B): group 0 terminal, group 1 not
+        logits = self.logits(w.end.flatten(1, 2)).reshape(y.shape)
+        bce = F.binary_cross_entropy_with_logits(logits, y, reduction="none").mean(-1)  # (R, 2)
+        return (bce * w.valid).sum()
 
     def update(self, buffer: PopulationBuffer, episode: int) -> float:
         self.state_mean, self.state_std = buffer.state_stats()
-        occ = buffer.occupied()
-        pos = (buffer.terminal & occ).sum(1).float()
-        self.pos_weight = ((occ.sum(1) - pos) / pos.clamp(min=1)).clamp(min=1.0)
-        return fit(self, buffer, episode, [1])
+        pos, neg = (c.double() for c in buffer.terminal_counts())
+        self.prior_logit = (pos.log() - neg.clamp(min=1).log()).float()  # log 0 = −inf: p̂ = 0
+        return fit(self, lambda b: buffer.sample_by_outcome(self.streams, (self.name, episode, b),
+                                                            self.batch_size))

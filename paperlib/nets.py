@@ -70,9 +70,18 @@ class StackedMLP:
     def parameters(self) -> list[torch.Tensor]:
         return [*self.weights, *self.biases]
 
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+    def __call__(self, x: torch.Tensor, head: int | None = None) -> torch.Tensor:
+        """x (runs, heads, batch, in) -> (runs, heads, batch, out); with ``head`` = l, x is
+        (runs, 1, batch, in) and only network l of each run is evaluated (a view of its weights)."""
         runs, heads = x.shape[0], x.shape[1]
-        h = _StackedForward.apply(x.reshape(runs * heads, x.shape[2], x.shape[3]), *self.weights, *self.biases)
+        weights, biases = self.weights, self.biases
+        if head is not None:
+            if not 0 <= head < self.heads or heads != 1:
+                raise ValueError(f"parameter 'head' = {head} with input of {heads} heads is not allowed: "
+                                 f"expected 0 <= head < {self.heads} and one input head")
+            weights = [w.view(runs, self.heads, *w.shape[1:])[:, head] for w in weights]
+            biases = [b.view(runs, self.heads, *b.shape[1:])[:, head] for b in biases]
+        h = _StackedForward.apply(x.reshape(runs * heads, x.shape[2], x.shape[3]), *weights, *biases)
         return h.reshape(runs, heads, h.shape[1], h.shape[2])
 
     def state_dict(self) -> dict[str, torch.Tensor]:

@@ -10,20 +10,28 @@ from __future__ import annotations
 import zlib
 from typing import Sequence
 
+import numpy as np
 import torch
 
 _MASK32 = 0xFFFFFFFF
+_U8, _U15, _U16 = np.uint32(8), np.uint32(15), np.uint32(16)
+_C1, _C2 = np.uint32(0x7FEB352D), np.uint32(0x846CA68B)
+_SEED_SALT, _GOLDEN = np.uint32(0x5BD1E995), np.uint32(0x9E3779B9)
+_IDX_MUL, _IDX_ADD = np.uint32(0x27D4EB2F), np.uint32(0x165667B1)
 
 
-def _mix32(x: torch.Tensor) -> torch.Tensor:
-    """A 32-bit integer hash (Wellons' "lowbias32") on int64 tensors holding values < 2**32."""
-    # Products can pass 2**63 and wrap; their low 32 bits, all we keep, are still exact.
-    x = x & _MASK32
-    x = x ^ (x >> 16)
-    x = (x * 0x7FEB352D) & _MASK32
-    x = x ^ (x >> 15)
-    x = (x * 0x846CA68B) & _MASK32
-    return x ^ (x >> 16)
+def _mix32(x: np.ndarray) -> np.ndarray:
+    """A 32-bit integer hash (Wellons' "lowbias32") on uint32 arrays, whose arithmetic wraps mod 2**32.
+
+    Numpy, not torch: a draw is a few dozen elementwise operations on small arrays, where
+    numpy's per-call cost is a fraction of torch's; the bits are the same either way.
+    """
+    x = x ^ (x >> _U16)  # a new array: the in-place steps below never touch the caller's
+    x *= _C1
+    x ^= x >> _U15
+    x *= _C2
+    x ^= x >> _U16
+    return x
 
 
 def stream_key(name: str) -> int:
@@ -40,33 +48,65 @@ class RunStreams:
             raise ValueError(f"parameter 'seeds' = {seeds!r} is not allowed: expected a non-empty "
                              "list of integers in [0, 2**32)")
         self.seeds = torch.tensor(seeds, dtype=torch.int64)
+        self._seed_hash = _mix32(np.array(seeds, dtype=np.uint32) ^ _SEED_SALT)
+        self._index_hash: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._prefix_hash: dict[tuple, np.ndarray] = {}
 
     @property
     def runs(self) -> int:
         return len(self.seeds)
 
-    def _base(self, name: str, counters: Sequence[int]) -> torch.Tensor:
-        h = _mix32(self.seeds ^ 0x5BD1E995)
-        for k in (stream_key(name), *counters):
-            h = _mix32(h ^ (int(k) & _MASK32))
-            h = _mix32(h + 0x9E3779B9)
-        return h
+    @staticmethod
+    def _chain(h: np.ndarray, k: int) -> np.ndarray:
+        h = _mix32(h ^ np.uint32(int(k) & _MASK32))
+        h += _GOLDEN  # wraps mod 2**32, as intended
+        return _mix32(h)
+
+    def _base(self, name: str, counters: Sequence[int]) -> np.ndarray:
+        """The per-run hash of (seed, name, counters...), chained one key at a time.
+
+        The chain up to the last counter is cached: consecutive draws such as ("act", episode, t)
+        for t = 0, 1, … or ("plan", episode, batch, i) for i = 1…n share it.
+        """
+        keys = (stream_key(name), *counters)
+        prefix = (name, *counters[:-1])
+        h = self._prefix_hash.get(prefix)
+        if h is None:
+            h = self._seed_hash
+            for k in keys[:-1]:
+                h = self._chain(h, k)
+            if len(self._prefix_hash) > 1024:
+                self._prefix_hash.clear()
+            self._prefix_hash[prefix] = h
+        return self._chain(h, keys[-1])
+
+    def _indices(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The element indices 0..n−1 and their seed-independent hash (cached: draws reuse few sizes)."""
+        if n not in self._index_hash:
+            if len(self._index_hash) > 64:
+                self._index_hash.clear()
+            idx = np.arange(n, dtype=np.uint32)[None, :]
+            self._index_hash[n] = (idx, _mix32(idx * _IDX_MUL + _IDX_ADD))
+        return self._index_hash[n]
+
+    def _bits(self, name: str, counters: Sequence[int], shape: Sequence[int]) -> np.ndarray:
+        n = int(np.prod(shape, dtype=np.int64))
+        idx, idx_hash = self._indices(n)
+        base = self._base(name, counters)[:, None]
+        x = _mix32(base ^ idx_hash)
+        x += idx
+        return _mix32(x).reshape(self.runs, *shape)
 
     def bits(self, name: str, *counters: int, shape: Sequence[int] = ()) -> torch.Tensor:
-        """Uniform 32-bit integers, shape (runs, *shape)."""
-        shape = tuple(shape)
-        n = 1
-        for d in shape:
-            n *= d
-        base = self._base(name, counters)[:, None]
-        idx = torch.arange(n, dtype=torch.int64)[None, :]
-        x = _mix32(_mix32(base ^ _mix32(idx * 0x27D4EB2F + 0x165667B1)) + idx)
-        return x.reshape(self.runs, *shape)
+        """Uniform 32-bit integers, shape (runs, *shape), as int64."""
+        return torch.from_numpy(self._bits(name, counters, tuple(shape)).astype(np.int64))
 
     def uniform(self, name: str, *counters: int, shape: Sequence[int] = (),
                 dtype: torch.dtype = torch.float32) -> torch.Tensor:
         """Uniform floats in [0, 1), shape (runs, *shape)."""
-        return (self.bits(name, *counters, shape=shape) >> 8).to(dtype) * (1.0 / (1 << 24))
+        np_dtype = np.float64 if dtype == torch.float64 else np.float32
+        u = (self._bits(name, counters, tuple(shape)) >> _U8).astype(np_dtype) * np_dtype(1.0 / (1 << 24))
+        return torch.from_numpy(u).to(dtype)
 
     def categorical(self, probs: torch.Tensor, name: str, *counters: int) -> torch.Tensor:
         """Sample one index per row of ``probs`` (runs, ..., K) by inverting the CDF."""

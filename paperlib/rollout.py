@@ -61,33 +61,61 @@ def prediction_errors(model: OneStepModel | MultiStepModel, ep: Episodes, horizo
     return HorizonErrors(mse=mse, count=count)
 
 
-@torch.no_grad()
-def sample_one_step(model: OneStepModel, policy: PolicyFn, state: torch.Tensor, action: torch.Tensor,
-                    n: int, streams: RunStreams, key: tuple) -> tuple[torch.Tensor, torch.Tensor]:
-    """ŝ_{i+1} = T̂¹(ŝ_i, a_i), a_{i+1} ~ π(·|ŝ_{i+1}) (Section 3.1): states (R, n+1, B, d), actions (R, n+1, B)."""
-    states, actions = [state], [action]
-    for i in range(n):
-        state = model.predict(state, action)
-        action = streams.categorical(policy(state), key[0], *key[1:], i)
-        states.append(state)
-        actions.append(action)
-    return torch.stack(states, 1), torch.stack(actions, 1)
+RewardFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]  # R̂(s, a, s'): (R, N) each
+TerminalFn = Callable[[torch.Tensor], torch.Tensor]  # P̂(s' terminal): (R, N, d) -> (R, N)
+NextStateFn = Callable[[int, list, list], torch.Tensor]  # (i, [ŝ₀…ŝᵢ], [a₀…aᵢ]) -> ŝᵢ₊₁
+
+
+@dataclass
+class Rollout:
+    """n steps of policy-conditional model rollouts from real (s₀, a₀), N = rollouts × batch of them per run."""
+
+    states: torch.Tensor  # (R, n+1, N, d): ŝ₀ = s₀, then ŝ₁…ŝₙ
+    actions: torch.Tensor  # (R, n+1, N): a₀ given, then aᵢ ~ π(·|ŝᵢ)
+    rewards: torch.Tensor  # (R, n, N): r̂ᵢ = R̂(ŝᵢ, aᵢ, ŝᵢ₊₁); zeros without a reward model
+    alive: torch.Tensor  # (R, n+1, N): ∏_{j=1..i}(1 − P̂(ŝⱼ terminal)), alive₀ = 1; ones without a termination model
 
 
 @torch.no_grad()
-def sample_multi_step(model: MultiStepModel, policy: PolicyFn, state: torch.Tensor, action: torch.Tensor,
-                      n: int, streams: RunStreams, key: tuple) -> tuple[torch.Tensor, torch.Tensor]:
-    """ŝ_i = T̂ⁱ(s₀, a₀…a_{i−1}), a_i ~ π(·|ŝ_i) (Section 3.2): never feeds a prediction back as input.
+def policy_rollout(next_state: NextStateFn, policy: PolicyFn, state: torch.Tensor, action: torch.Tensor, n: int,
+                   streams: RunStreams, key: tuple, reward: RewardFn | None = None,
+                   terminal: TerminalFn | None = None) -> Rollout:
+    """ŝᵢ₊₁ = ``next_state(i, …)``, r̂ᵢ = R̂(ŝᵢ, aᵢ, ŝᵢ₊₁), aᵢ₊₁ ~ π(·|ŝᵢ₊₁), for i = 0…n−1.
 
-    Returns states (R, n+1, B, d) with ŝ₀ = s₀, and actions (R, n+1, B).
+    Action aᵢ is drawn with the counters (*key, i), so every sampler given the same key draws
+    the same uniform numbers for the same (run, rollout, batch element, step): variants are
+    compared with common random numbers.
     """
+    states, actions = [state], [action]
+    rewards, alive = [], [torch.ones(action.shape)]
+    for i in range(n):
+        nxt = next_state(i, states, actions)
+        if reward is not None:
+            rewards.append(reward(states[i], actions[i], nxt))
+        if terminal is not None:
+            alive.append(alive[-1] * (1 - terminal(nxt)))
+        states.append(nxt)
+        actions.append(streams.categorical(policy(nxt), key[0], *key[1:], i + 1))
+    R, N = action.shape
+    return Rollout(torch.stack(states, 1), torch.stack(actions, 1),
+                   torch.stack(rewards, 1) if rewards else torch.zeros(R, n, N),
+                   torch.stack(alive, 1) if terminal is not None else torch.ones(R, n + 1, N))
+
+
+def sample_one_step(model: OneStepModel, policy: PolicyFn, state: torch.Tensor, action: torch.Tensor, n: int,
+                    streams: RunStreams, key: tuple, reward: RewardFn | None = None,
+                    terminal: TerminalFn | None = None) -> Rollout:
+    """ŝᵢ₊₁ = T̂¹(ŝᵢ, aᵢ), aᵢ₊₁ ~ π(·|ŝᵢ₊₁) (Section 3.1): each prediction is fed back as the next input."""
+    return policy_rollout(lambda i, s, a: model.predict(s[i], a[i]), policy, state, action, n, streams, key,
+                          reward, terminal)
+
+
+def sample_multi_step(model: MultiStepModel, policy: PolicyFn, state: torch.Tensor, action: torch.Tensor, n: int,
+                      streams: RunStreams, key: tuple, reward: RewardFn | None = None,
+                      terminal: TerminalFn | None = None) -> Rollout:
+    """ŝᵢ₊₁ = T̂ⁱ⁺¹(s₀, a₀…aᵢ), aᵢ₊₁ ~ π(·|ŝᵢ₊₁) (Section 3.2, Algorithm 1): never feeds a prediction back
+    as input, and step i evaluates the one network T̂ⁱ⁺¹ it needs."""
     if n > model.horizon:
         raise ValueError(f"parameter 'n' = {n} is not allowed: expected at most the model's horizon {model.horizon}")
-    states, actions = [state], [action]
-    for i in range(1, n + 1):
-        prefix = torch.stack(actions, -1)  # (R, B, i)
-        state = model.predict(states[0], prefix)[:, i - 1]
-        action = streams.categorical(policy(state), key[0], *key[1:], i)
-        states.append(state)
-        actions.append(action)
-    return torch.stack(states, 1), torch.stack(actions, 1)
+    return policy_rollout(lambda i, s, a: model.predict_head(i + 1, s[0], torch.stack(a, -1)), policy, state,
+                          action, n, streams, key, reward, terminal)

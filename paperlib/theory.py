@@ -10,10 +10,10 @@ import pandas as pd
 import tqdm
 
 from .config import APPENDIX, NotebookSpec, Param, Params, ParameterError
+from .planning import BOOTSTRAPS, bootstrap_exponent  # Algorithm 1's exponent, as 02_planning uses it
 
 APPROXIMATIONS: tuple[str, ...] = ("exact", "mean", "mode")
 SYSTEMS: tuple[str, ...] = ("linear", "pendulum")
-BOOTSTRAPS: tuple[str, ...] = ("gamma_n", "paper")  # paperlib's default first
 TERMINATION_MODELS: tuple[str, ...] = ("none", "exact", "half", "base_rate")
 FIXED_POINT_HORIZONS: tuple[int, ...] = (1, 2, 3, 5, 10)
 TERMINATION_HORIZONS: tuple[int, ...] = (1, 5)
@@ -402,15 +402,6 @@ def state_action_chain(mdp: FiniteMDPs) -> tuple[np.ndarray, np.ndarray]:
 def q_pi(P: np.ndarray, r: np.ndarray, gamma: float) -> np.ndarray:
     """Q^pi = (I - gamma P)^{-1} r: the one-step Bellman equation solved exactly."""
     return np.linalg.solve(np.eye(len(r)) - gamma * P, r)
-
-
-def bootstrap_exponent(n: int, bootstrap: str) -> int:
-    """The power of gamma on Q_hat(s_n, a_n) in Algorithm 1's target: n (default) or the paper's n - 1."""
-    if bootstrap == "gamma_n":
-        return n
-    if bootstrap == "paper":
-        return n - 1
-    raise ValueError(f"bootstrap {bootstrap!r} is not one of {list(BOOTSTRAPS)}")
 
 
 def n_step_fixed_point(P: np.ndarray, r: np.ndarray, gamma: float, n: int, exponent: int) -> np.ndarray | None:

@@ -25,7 +25,7 @@ def test_models_are_measured_on_an_episode_before_they_train_on_it():
     rec = exp.step()
     for name, model in before.items():
         expected = prediction_errors(model, rec.episodes, CFG.max_horizon)
-        torch.testing.assert_close(rec.errors[name].mse, expected.mse)
+        torch.testing.assert_close(rec.measured[name].mse, expected.mse)
         after = prediction_errors(exp.models[name], rec.episodes, CFG.max_horizon)
         assert not torch.allclose(after.mse, expected.mse)  # training on it did change the models
     assert torch.equal(exp.buffer.size, buffer_size + rec.episodes.lengths)

@@ -121,13 +121,17 @@ def test_policy_conditional_sampling_shapes_and_determinism():
     policy = lambda s: torch.softmax(torch.stack([s[..., 0], -s[..., 0]], -1), -1)  # noqa: E731
     s0, a0 = torch.randn(2, 6, 2), torch.zeros(2, 6, dtype=torch.int64)
     for sample, model in ((sample_multi_step, multi), (sample_one_step, one)):
-        states, actions = sample(model, policy, s0, a0, 4, streams, ("plan", 0))
-        assert states.shape == (2, 5, 6, 2) and actions.shape == (2, 5, 6)
+        ro = sample(model, policy, s0, a0, 4, streams, ("plan", 0))
+        assert ro.states.shape == (2, 5, 6, 2) and ro.actions.shape == (2, 5, 6)
+        assert ro.rewards.shape == (2, 4, 6) and ro.alive.shape == (2, 5, 6) and bool((ro.alive == 1).all())
         again = sample(model, policy, s0, a0, 4, streams, ("plan", 0))
-        assert torch.equal(states, again[0]) and torch.equal(actions, again[1])
+        assert torch.equal(ro.states, again.states) and torch.equal(ro.actions, again.actions)
     # The multi-step sample of ŝ_i is T̂ⁱ(s₀, a₀…a_{i−1}) for the actions it sampled.
-    states, actions = sample_multi_step(multi, policy, s0, a0, 4, streams, ("plan", 0))
-    torch.testing.assert_close(states[:, 3], multi.predict(s0, actions[:, :3].permute(0, 2, 1))[:, 2])
+    ro = sample_multi_step(multi, policy, s0, a0, 4, streams, ("plan", 0))
+    torch.testing.assert_close(ro.states[:, 3], multi.predict(s0, ro.actions[:, :3].permute(0, 2, 1))[:, 2])
+    # The one-step sample feeds each prediction back: ŝ₂ = T̂¹(T̂¹(s₀, a₀), a₁).
+    ro = sample_one_step(one, policy, s0, a0, 4, streams, ("plan", 0))
+    torch.testing.assert_close(ro.states[:, 2], one.predict(one.predict(s0, a0), ro.actions[:, 1]))
 
 
 def test_reward_and_termination_models_learn():
@@ -145,7 +149,9 @@ def test_reward_and_termination_models_learn():
     assert float(mse.detach()) < 0.05 * float(w.reward.var())
     term = TerminationModel(streams, 2, hidden=32, lr=1e-3, batches=5, batch_size=64)
     term.update(buffer, 0)
-    assert torch.allclose(term.pos_weight, torch.full((runs,), 99.0))
+    torch.testing.assert_close(term.prior_logit, torch.full((runs,), float(torch.tensor(1 / 99).log())))
+    w = buffer.sample_by_outcome(streams, ("check", 1), 32)
+    assert w.terminal[:, 0].all() and not w.terminal[:, 1].any() and w.valid.all()
 
 
 

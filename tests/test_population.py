@@ -45,8 +45,8 @@ def test_run_r_of_a_population_equals_a_solo_run():
         assert int(rp.episodes.lengths[1]) == T
         torch.testing.assert_close(rp.episodes.obs[1, :T + 1], rs.episodes.obs[0, :T + 1])
         assert torch.equal(rp.episodes.actions[1, :T], rs.episodes.actions[0, :T])
-        for name in rs.errors:
-            torch.testing.assert_close(rp.errors[name].mse[1], rs.errors[name].mse[0], rtol=1e-4, atol=1e-6)
+        for name in rs.measured:
+            torch.testing.assert_close(rp.measured[name].mse[1], rs.measured[name].mse[0], rtol=1e-4, atol=1e-6)
         for p, s in zip(_params(pop), _params(solo)):
             torch.testing.assert_close(_slice(p, 1, 3), s, rtol=1e-4, atol=1e-6)
 
@@ -62,3 +62,31 @@ def test_changing_one_seed_changes_nothing_in_the_others():
         assert torch.equal(ra.episodes.obs[run, :T + 1], rb.episodes.obs[run, :T + 1])
         for pa, pb in zip(_params(a), _params(b)):
             torch.testing.assert_close(_slice(pa, run, 3), _slice(pb, run, 3), rtol=1e-5, atol=1e-7)
+
+
+def _lowbias32(x: int) -> int:
+    x ^= x >> 16
+    x = (x * 0x7FEB352D) & 0xFFFFFFFF
+    x ^= x >> 15
+    x = (x * 0x846CA68B) & 0xFFFFFFFF
+    return x ^ (x >> 16)
+
+
+def test_streams_are_the_documented_hash_chain():
+    """A draw is lowbias32 chained over (seed, name, counters…) and mixed with the element index:
+    a plain-Python reference of that chain must give the same bits (and so keeps them stable)."""
+    from paperlib.rng import stream_key
+
+    seeds, counters, n = [0, 7, 2**32 - 1], (3, 2**31 + 5, 11), 9
+    got = RunStreams(seeds).bits("plan", *counters, shape=(n,))
+    for r, seed in enumerate(seeds):
+        h = _lowbias32(seed ^ 0x5BD1E995)
+        for k in (stream_key("plan"), *counters):
+            h = _lowbias32((_lowbias32(h ^ k) + 0x9E3779B9) & 0xFFFFFFFF)
+        for i in range(n):
+            x = _lowbias32(h ^ _lowbias32((i * 0x27D4EB2F + 0x165667B1) & 0xFFFFFFFF))
+            assert int(got[r, i]) == _lowbias32((x + i) & 0xFFFFFFFF)
+    again = RunStreams(seeds)  # the cached chain prefix must not leak between keys
+    a = again.uniform("plan", 3, 4, shape=(5,))
+    b = again.uniform("plan", 3, 5, shape=(5,))
+    assert torch.equal(a, RunStreams(seeds).uniform("plan", 3, 4, shape=(5,))) and not torch.equal(a, b)

@@ -1,0 +1,365 @@
+"""The planning experiment (paper Fig. 4): MAC whose critic learns from model-free or model-based targets.
+
+A learner is (critic, horizon n); each of its R runs has its own environment, buffer,
+actor-critic and models, on the shared episode loop of ``experiments.PopulationExperiment``.
+Learners whose networks do not depend on n (model_free_nstep, one_step) share one population
+with the horizon on the run axis; the multi-step model has n networks, so each of its horizons
+is a population of its own (``populations``).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import pandas as pd
+import torch
+from tqdm import tqdm
+
+from .config import APPENDIX, CONTROL_ENV_IDS, ControlHyperparams, NotebookSpec, Param, Params, repo_root
+from .envs import Episodes, check_env_id
+from .experiments import (CONTROL_THREADS, JOB_EPISODES, TUNING_SEED, PopulationExperiment, domain_jobs,
+                          run_seeds, torch_threads, transition_kwargs)
+from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel
+from .planning import BOOTSTRAPS, CRITICS, MODEL_CRITICS, critic_target
+from .rollout import prediction_errors
+
+TUNING_HORIZON = 3  # the horizon n at which each model-based / n-step critic's step size is tuned
+TUNING_EPISODES = JOB_EPISODES["quick"]  # step sizes are tuned at the quick preset's budget
+TUNING_RUNS_PER_LR = 6
+
+# Critic step size per domain and critic, "tuned from the list" of the appendix by
+# `paperlib tune-critic --env-id E --critic C` on the tuning seeds (TUNING_SEED), best return AUC;
+# the evidence is committed as outputs/tuning/planning/critic_lr_<env>_<critic>.csv
+# (``tuning_path``), and tests/test_planning.py checks that these values are its best.
+PLANNING_CRITIC_LR: dict[str, dict[str, float]] = {
+    "CartPole-v1": {"model_free": 0.05, "model_free_nstep": 0.05, "one_step": 0.05, "multi_step": 0.01},
+    "Acrobot-v1": {"model_free": 0.005, "model_free_nstep": 0.005, "one_step": 0.005, "multi_step": 0.0005},
+    "LunarLander-v3": {"model_free": 0.025, "model_free_nstep": 0.025, "one_step": 0.01, "multi_step": 0.01},
+}
+
+
+@dataclass(frozen=True)
+class TerminationHyperparams:
+    """The termination model's settings: ours, since the paper never mentions termination.
+
+    Batches are class-stratified (``batch_size`` terminal and ``batch_size`` other transitions).
+    """
+
+    hidden: int = 64
+    lr: float = 1e-3
+    batches_per_episode: int = 20
+    batch_size: int = 64
+
+
+@dataclass(frozen=True)
+class PlanningConfig:
+    """One population of the planning experiment: ``runs`` runs of MAC with one critic target at each
+    of ``horizons`` (run slot j is horizon ``horizons[j // runs]``, run ``j % runs``)."""
+
+    env_id: str = "CartPole-v1"
+    critic: str = "multi_step"
+    horizons: tuple[int, ...] = (3,)  # n of the target; (0,) for model_free (TD(0) has none)
+    runs: int = 5
+    episodes: int = 100
+    rollouts: int = 1  # K of Algorithm 1
+    bootstrap: str = "gamma_n"  # γⁿ (correct) or "paper" (γⁿ⁻¹ as printed)
+    seed: int = 0
+    critic_lr: float | None = None  # None: PLANNING_CRITIC_LR[env_id][critic]
+    reward_lr: float | None = None  # None: the appendix value
+    termination: TerminationHyperparams = field(default_factory=TerminationHyperparams)
+    hyperparams: ControlHyperparams | None = None  # None: the appendix column of env_id
+
+    def __post_init__(self) -> None:
+        check_env_id(self.env_id)
+        Param("critic", "str", "", CRITICS).check(self.critic)
+        Param("bootstrap", "str", "", BOOTSTRAPS).check(self.bootstrap)
+        for name in ("runs", "episodes", "rollouts"):
+            Param(name, "int", "", minimum=1).check(getattr(self, name))
+        Param("seed", "int", "", minimum=0).check(self.seed)
+        object.__setattr__(self, "horizons", tuple(self.horizons))
+        param = Param("horizons", "list[int]", "", minimum=0)
+        param.check(list(self.horizons))
+        if self.critic == "model_free" and self.horizons != (0,):
+            raise param.fail(list(self.horizons), "critic 'model_free' (TD(0)) has no horizon: expected [0]")
+        if self.critic != "model_free" and (min(self.horizons) < 1 or len(set(self.horizons)) < len(self.horizons)):
+            raise param.fail(list(self.horizons), f"critic {self.critic!r} needs distinct horizons >= 1")
+
+    @property
+    def hp(self) -> ControlHyperparams:
+        return self.hyperparams or APPENDIX[self.env_id]
+
+    def slot_horizons(self) -> torch.Tensor:
+        """The horizon of every run slot, (len(horizons) · runs,)."""
+        return torch.tensor(self.horizons).repeat_interleave(self.runs)
+
+    def slot_seeds(self) -> list[int]:
+        """Run r has the same seed at every horizon (and in every critic's population): paired runs."""
+        return run_seeds(self.seed, self.runs) * len(self.horizons)
+
+
+class PlanningExperiment(PopulationExperiment):
+    """Section 4.2: the critic's target G comes from ``critic``; model-based critics learn their
+    transition model (one-step or multi-step), reward model and termination model on the agent's
+    own data, update them first after each episode, then plan with them (Algorithm 1).
+
+    Both transition models draw from one stream name ("transition"): at n = 1 the one-step and
+    the multi-step learner are the same computation when their critic step sizes agree, and at
+    every n their first networks start from the same weights (common random numbers).
+    """
+
+    def __init__(self, cfg: PlanningConfig, seeds: Sequence[int] | None = None,
+                 critic_lr: float | Sequence[float] | None = None):
+        self.cfg = cfg
+        hp = cfg.hp
+        seeds = list(seeds) if seeds is not None else cfg.slot_seeds()
+        if len(seeds) != len(cfg.horizons) * cfg.runs:
+            raise ValueError(f"parameter 'seeds' has {len(seeds)} values: expected one per run slot "
+                             f"({len(cfg.horizons)} horizons x {cfg.runs} runs)")
+        lr = critic_lr if critic_lr is not None else (cfg.critic_lr or PLANNING_CRITIC_LR[cfg.env_id][cfg.critic])
+        super().__init__(cfg.env_id, seeds, hp, lr)
+        self.horizon = cfg.slot_horizons()
+        d, A = self.envs.obs_dim, self.envs.n_actions
+        if cfg.critic in MODEL_CRITICS:
+            common = transition_kwargs(hp, self.envs)
+            transition = (MultiStepModel(self.streams, d, A, max(cfg.horizons), name="transition", **common)
+                          if cfg.critic == "multi_step" else OneStepModel(self.streams, d, A, name="transition", **common))
+            th = cfg.termination
+            self.models = {
+                "transition": transition,
+                "reward": RewardModel(self.streams, d, A, hp.reward_hidden, cfg.reward_lr or hp.reward_lr,
+                                      hp.reward_batches_per_episode, hp.reward_batch_size),
+                "termination": TerminationModel(self.streams, d, th.hidden, th.lr, th.batches_per_episode,
+                                                th.batch_size),
+            }
+        n = self.horizon if cfg.critic != "model_free" else 1
+        self.target_fn = critic_target(cfg.critic, self.agent, n, cfg.rollouts, cfg.bootstrap, **self.models)
+
+    @torch.no_grad()
+    def measure(self, ep: Episodes) -> dict[str, torch.Tensor]:
+        """Per run, on the episode just played (before anything trains on it): the critic's value
+        scale against the true discounted returns, and each model's held-out error."""
+        mask = ep.step_mask()
+        T = mask.sum(1).clamp(min=1)
+        states = ep.obs[:, :-1]
+        q = self.agent.q(states).gather(-1, ep.actions[..., None])[..., 0]
+        out = {"value_mean": (q * mask).sum(1) / T,
+               "return_mean": (discounted_returns(ep, self.agent.gamma) * mask).sum(1) / T}
+        if not self.models:
+            return out
+        nxt = ep.obs[:, 1:]
+        r_hat = self.models["reward"].predict(states, ep.actions, nxt)
+        out["reward_mse"] = (((r_hat - ep.rewards) ** 2) * mask).sum(1) / T
+        p = self.models["termination"].predict(nxt)
+        y = ep.terminal_step()
+        out["termination_brier"] = (((p - y.float()) ** 2) * mask).sum(1) / T
+        out["termination_p_mean"] = (p * mask).sum(1) / T
+        out["termination_auroc"] = episode_auroc(p, y, mask)
+        mse = prediction_errors(self.models["transition"], ep, max(self.cfg.horizons)).mse
+        out["transition_mse"] = mse.gather(1, self.horizon[:, None] - 1)[:, 0]  # at each run's own n
+        return out
+
+
+def discounted_returns(ep: Episodes, gamma: float) -> torch.Tensor:
+    """Σ_{k≥t} γ^{k−t} r_k to the episode's end, for every step t of every run: (R, T_max)."""
+    r = (ep.rewards * ep.step_mask()).double()
+    g = torch.zeros(r.shape[0], dtype=torch.float64)
+    out = torch.zeros_like(r)
+    for t in reversed(range(r.shape[1])):
+        g = r[:, t] + gamma * g
+        out[:, t] = g
+    return out.float()
+
+
+def episode_auroc(p: torch.Tensor, terminal: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """AUROC of P̂(terminal) on one episode per run: the fraction of its non-terminal transitions
+    scored below its terminal one (ties count ½); NaN for an episode that did not terminate."""
+    pos = torch.where(terminal, p, 0.0).sum(1)
+    neg = mask & ~terminal
+    below = ((p < pos[:, None]).float() + 0.5 * (p == pos[:, None]).float()) * neg
+    auc = below.sum(1) / neg.sum(1).clamp(min=1)
+    return torch.where(terminal.any(1) & (neg.sum(1) > 0), auc, float("nan"))
+
+
+@dataclass
+class PlanningResult:
+    returns: pd.DataFrame  # env_id, run, episode, horizon, critic, return, length, terminated
+    diagnostics: pd.DataFrame  # env_id, run, episode, horizon, critic, value_mean, return_mean, model errors
+    seconds: pd.DataFrame  # env_id, critic, horizon, seconds
+
+
+def run_planning(cfg: PlanningConfig, progress: bool = True, seeds: Sequence[int] | None = None,
+                 critic_lr: float | Sequence[float] | None = None,
+                 threads: int | None = CONTROL_THREADS) -> PlanningResult:
+    """Run one population for ``cfg.episodes`` episodes; rows carry each slot's run and horizon."""
+    exp = PlanningExperiment(cfg, seeds, critic_lr)
+    slots = len(exp.seeds)
+    run, horizon = [j % cfg.runs for j in range(slots)], exp.horizon.numpy()
+
+    def rows(episode: int, **columns: Any) -> pd.DataFrame:  # the tidy key columns first
+        return pd.DataFrame({"env_id": cfg.env_id, "run": run, "episode": episode, "horizon": horizon,
+                             "critic": cfg.critic, **columns})
+
+    returns, diagnostics = [], []
+    start = time.perf_counter()
+    bar = tqdm(range(cfg.episodes), desc=f"{cfg.env_id} {cfg.critic} n={list(cfg.horizons)}", disable=not progress,
+               mininterval=2.0)
+    for _ in bar:
+        with torch_threads(threads):
+            rec = exp.step()
+        ep = rec.episodes
+        returns.append(rows(rec.episode, **{"return": ep.returns().double().numpy(), "length": ep.lengths.numpy(),
+                                            "terminated": ep.terminated.numpy()}))
+        if rec.measured:
+            diagnostics.append(rows(rec.episode, **{k: v.double().numpy() for k, v in rec.measured.items()}))
+        bar.set_postfix(mean_return=f"{float(ep.returns().mean()):.1f}")
+    seconds = time.perf_counter() - start
+    return PlanningResult(pd.concat(returns, ignore_index=True),
+                          pd.concat(diagnostics, ignore_index=True) if diagnostics else pd.DataFrame(),
+                          pd.DataFrame([{"env_id": cfg.env_id, "critic": cfg.critic,
+                                         "horizons": " ".join(map(str, cfg.horizons)), "runs": cfg.runs,
+                                         "episodes": cfg.episodes, "seconds": seconds}]))
+
+
+def populations(critics: Sequence[str], horizons: Sequence[int]) -> list[tuple[str, tuple[int, ...]]]:
+    """The populations of a sweep as (critic, horizons): model_free once (no horizon); model_free_nstep
+    and one_step each one population over all horizons (their networks do not depend on n); the
+    multi-step model one population per horizon (it has n networks)."""
+    out: list[tuple[str, tuple[int, ...]]] = []
+    for critic in CRITICS:  # the canonical order, whatever order they were asked in
+        if critic not in critics:
+            continue
+        if critic == "model_free":
+            out.append((critic, (0,)))
+        elif critic == "multi_step":
+            out += [(critic, (n,)) for n in horizons]
+        else:
+            out.append((critic, tuple(horizons)))
+    return out
+
+
+def run_planning_grid(env_id: str, critics: Sequence[str], horizons: Sequence[int], progress: bool = True,
+                      **config: Any) -> PlanningResult:
+    """Every learner of the sweep (``populations``), results concatenated."""
+    parts = [run_planning(PlanningConfig(env_id=env_id, critic=c, horizons=hs, **config), progress)
+             for c, hs in populations(critics, horizons)]
+    return PlanningResult(*(pd.concat([getattr(p, f) for p in parts], ignore_index=True)
+                            for f in ("returns", "diagnostics", "seconds")))
+
+
+def tune_critic_lr(env_id: str, critic: str = "model_free", episodes: int | None = None,
+                   runs_per_lr: int = TUNING_RUNS_PER_LR, horizon: int = TUNING_HORIZON,
+                   progress: bool = True) -> pd.DataFrame:
+    """Sweep the appendix's critic step sizes for one critic as one population, on tuning seeds only.
+
+    Returns, per step size, the mean return over all episodes (area under the learning curve,
+    the selection criterion), its standard error over runs, and the mean over the last quarter.
+    """
+    lrs = APPENDIX[env_id].critic_lrs
+    episodes = episodes or TUNING_EPISODES[env_id]
+    n = 0 if critic == "model_free" else horizon
+    per_run = [lr for lr in lrs for _ in range(runs_per_lr)]
+    cfg = PlanningConfig(env_id=env_id, critic=critic, horizons=(n,), runs=len(per_run), episodes=episodes,
+                         seed=TUNING_SEED)
+    df = run_planning(cfg, progress, critic_lr=per_run).returns
+    df["critic_lr"] = [per_run[r] for r in df["run"]]
+    per_run_auc = df.groupby(["critic_lr", "run"])["return"].mean()
+    late = df[df["episode"] >= episodes * 3 // 4].groupby(["critic_lr", "run"])["return"].mean()
+    table = pd.DataFrame({"auc": per_run_auc.groupby("critic_lr").mean(),
+                          "auc_sem": per_run_auc.groupby("critic_lr").sem(),
+                          "final": late.groupby("critic_lr").mean()}).reset_index()
+    return table.assign(env_id=env_id, critic=critic, horizon=n, episodes=episodes, runs=runs_per_lr,
+                        seed=TUNING_SEED)[["env_id", "critic", "horizon", "critic_lr", "auc", "auc_sem", "final",
+                                           "episodes", "runs", "seed"]]
+
+
+def reward_lr_check(env_id: str, lrs: Sequence[float] = (0.1, 0.01, 0.001), episodes: int | None = None,
+                    runs: int = 4, progress: bool = True) -> pd.DataFrame:
+    """Does the appendix's reward step size train under Adam? The reward model's held-out error
+    (on each episode before it trains on it) at each step size, one-step planning at n = 1, tuning seeds."""
+    episodes = episodes or TUNING_EPISODES[env_id] // 2
+    rows = []
+    for lr in lrs:
+        cfg = PlanningConfig(env_id=env_id, critic="one_step", horizons=(1,), runs=runs, episodes=episodes,
+                             reward_lr=lr, seed=TUNING_SEED)
+        d = run_planning(cfg, progress).diagnostics
+        late = d[d["episode"] >= episodes // 2]
+        rows.append({"env_id": env_id, "reward_lr": lr, "appendix": lr == APPENDIX[env_id].reward_lr,
+                     "reward_mse_second_half": late["reward_mse"].mean(), "reward_mse_max": d["reward_mse"].max(),
+                     "finite": bool(d["reward_mse"].notna().all() and (d["reward_mse"] < float("inf")).all()),
+                     "episodes": episodes, "runs": runs, "seed": TUNING_SEED})
+    return pd.DataFrame(rows)
+
+
+class PlanningSpec(NotebookSpec):
+    """NotebookSpec plus this notebook's cross-parameter checks (all before any work)."""
+
+    def resolve(self, given: Mapping[str, Any]) -> Params:
+        p = super().resolve(given)
+        params = {q.name: q for q in self.all_params}
+        if p.seed == TUNING_SEED:
+            raise params["seed"].fail(p.seed, f"base seed {TUNING_SEED} is reserved for tuning runs; reported "
+                                              "runs never use it")
+        for name in ("horizons", "critics"):
+            values = getattr(p, name)
+            if len(set(values)) != len(values):
+                raise params[name].fail(values, "values must be distinct")
+        return p
+
+
+SPEC = PlanningSpec(
+    name="02_planning",
+    title="Planning with the models: critic targets from model-free, one-step and multi-step rollouts (paper Fig. 4)",
+    params=(
+        Param("env_id", "str", "control domain", CONTROL_ENV_IDS),
+        Param("runs", "int", "independent runs per learner (paired by seed across learners)", minimum=1),
+        Param("episodes", "int", "episodes per run", minimum=1),
+        Param("horizons", "list[int]", "horizons n of the n-step and model-based targets", minimum=1),
+        Param("critics", "list[str]", "critic targets compared", choices=CRITICS),
+        Param("rollouts", "int", "K, model rollouts averaged per target (Algorithm 1)", minimum=1),
+        Param("bootstrap", "str", "gamma_n: γⁿ Q̂(sₙ,aₙ) (correct); paper: γⁿ⁻¹ as printed", BOOTSTRAPS),
+    ),
+    presets={
+        "smoke": dict(seed=0, env_id="CartPole-v1", runs=2, episodes=3, horizons=[1, 2], critics=list(CRITICS),
+                      rollouts=1, bootstrap="gamma_n"),
+        "quick": dict(seed=0, env_id="CartPole-v1", runs=5, episodes=100, horizons=[1, 3, 10],
+                      critics=list(CRITICS), rollouts=1, bootstrap="gamma_n"),
+        "paper": dict(seed=0, env_id="CartPole-v1", runs=50, episodes=300, horizons=[1, 2, 3, 5, 7, 10],
+                      critics=list(CRITICS), rollouts=1, bootstrap="gamma_n"),
+    },
+    jobs=domain_jobs,
+)
+
+
+def planning_config(p: Params) -> dict[str, Any]:
+    """The sweep a notebook's resolved parameters describe, as ``run_planning_grid`` keywords."""
+    return dict(env_id=p.env_id, critics=p.critics, horizons=p.horizons, runs=p.runs, episodes=p.episodes,
+                rollouts=p.rollouts, bootstrap=p.bootstrap, seed=p.seed)
+
+
+def tuned_step_sizes(env_id: str) -> pd.DataFrame:
+    """The critic step sizes 02 uses for ``env_id``, and the committed tuning evidence behind each
+    (outputs/tuning/planning/critic_lr_<env>_<critic>.csv), or NaN where none is committed."""
+    rows = []
+    for critic, lr in PLANNING_CRITIC_LR[env_id].items():
+        path = tuning_path(env_id, critic)
+        row = {"critic": critic, "critic_lr": lr, "evidence": str(path.relative_to(repo_root()))}
+        if path.exists():
+            t = pd.read_csv(path)
+            best = t.loc[t["auc"].idxmax()]
+            row.update(best_in_sweep=float(best["critic_lr"]), best_auc=float(best["auc"]),
+                       tuned_at_horizon=int(best["horizon"]), tuning_episodes=int(best["episodes"]))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def tuning_path(env_id: str, critic: str) -> Path:
+    """Where the committed tuning table of one (domain, critic) lives."""
+    return repo_root() / "outputs" / "tuning" / "planning" / f"critic_lr_{env_id}_{critic}.csv"
+
+
+def reward_lr_evidence(env_id: str) -> pd.DataFrame:
+    """The committed reward step-size check of ``env_id`` (outputs/tuning/reward_lr_<env>.csv), if any."""
+    path = repo_root() / "outputs" / "tuning" / f"reward_lr_{env_id}.csv"
+    return pd.read_csv(path) if path.exists() else pd.DataFrame()

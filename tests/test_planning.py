@@ -1,0 +1,326 @@
+"""Planning (Algorithm 1): targets against hand-computed cases, termination, budgets, seeds, the notebook."""
+from dataclasses import replace
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import papermill
+import pytest
+import torch
+
+from conftest import run_notebook
+from paperlib import analysis
+from paperlib.buffers import PopulationBuffer
+from paperlib.config import APPENDIX, ParameterError
+from paperlib.envs import Episodes
+from paperlib.experiments import TUNING_SEED, run_seeds
+from paperlib.models import MultiStepModel, OneStepModel, TerminationModel
+from paperlib.planning import CRITICS, algorithm1_target, bootstrap_exponent, n_step_target
+from paperlib.planning_experiment import (PLANNING_CRITIC_LR, SPEC, TUNING_RUNS_PER_LR, PlanningConfig,
+                                          PlanningExperiment, episode_auroc, populations, run_planning,
+                                          tuning_path)
+from paperlib.rng import RunStreams
+from paperlib.rollout import policy_rollout, sample_multi_step, sample_one_step
+
+A_MAT = np.array([[0.9, 0.2], [-0.2, 0.9]])
+B_MAT = np.array([[0.3, -0.3], [0.1, 0.2]])  # column j: the push of action j
+C_REW = np.array([1.0, -0.5])  # r(s, a, s') = c·s'
+V_VEC = np.array([2.0, 1.0])  # V(s) = v·s
+GAMMA = 0.9
+
+FAST = replace(APPENDIX["CartPole-v1"], transition_batches_per_episode=4, critic_batches_per_episode=3,
+               reward_batches_per_episode=2)
+
+
+def linear_world(action_of_state=None, terminal=None):
+    """A fake agent and sampler on s' = A s + B[:, a] with r = c·s', V = v·s: a deterministic policy
+    taking action 0, or ``action_of_state``; survival from ``terminal`` (None: never ends)."""
+    A, B, c, v = (torch.tensor(x, dtype=torch.float32) for x in (A_MAT, B_MAT, C_REW, V_VEC))
+
+    def probs(s):
+        a = torch.zeros(s.shape[:-1], dtype=torch.int64) if action_of_state is None else action_of_state(s)
+        return torch.nn.functional.one_hot(a, 2).float()
+
+    agent = SimpleNamespace(gamma=GAMMA, streams=RunStreams([3, 4]), probs=probs, expected_q=lambda s: s @ v)
+
+    def sampler(s0, a0, n, key):
+        return policy_rollout(lambda i, s, a: s[i] @ A.T + B.T[a[i]], probs, s0, a0, n, agent.streams, key,
+                              reward=lambda s, a, s1: s1 @ c, terminal=terminal)
+
+    return agent, sampler
+
+
+def hand_target(s0, a0, n, exponent):
+    """Σ_{i<n} γⁱ rᵢ + γ^exponent V(sₙ) along the policy's actions, in float64 by a plain loop."""
+    s, a, g = np.array(s0, dtype=float), int(a0), 0.0
+    for i in range(n):
+        s = A_MAT @ s + B_MAT[:, a]
+        g += GAMMA ** i * (C_REW @ s)
+        a = 0
+    return g + GAMMA ** exponent * (V_VEC @ s)
+
+
+def windows_of(s0, a0):
+    return SimpleNamespace(start=s0[:, None], actions=a0[:, None, :, None])
+
+
+@pytest.mark.parametrize("bootstrap", ["gamma_n", "paper"])
+@pytest.mark.parametrize("n", [1, 2, 5])
+def test_algorithm1_equals_the_hand_computed_n_step_return(n, bootstrap):
+    agent, sampler = linear_world()
+    s0 = torch.tensor([[[1.0, -2.0], [0.5, 0.3]], [[-1.0, 0.0], [2.0, 1.0]]])  # (R=2, B=2, d=2)
+    a0 = torch.tensor([[1, 0], [0, 1]])
+    g = algorithm1_target(agent, sampler, n, rollouts=1, bootstrap=bootstrap)(windows_of(s0, a0), 0, 0)
+    k = n if bootstrap == "gamma_n" else n - 1
+    assert bootstrap_exponent(n, bootstrap) == k
+    expected = [[hand_target(s0[r, b].tolist(), a0[r, b], n, k) for b in range(2)] for r in range(2)]
+    torch.testing.assert_close(g[:, 0].double(), torch.tensor(expected), rtol=1e-5, atol=1e-5)
+
+
+def test_per_run_horizons_equal_separate_horizons():
+    agent, sampler = linear_world()
+    s0, a0 = torch.randn(2, 3, 2), torch.tensor([[0, 1, 1], [1, 0, 1]])
+    both = algorithm1_target(agent, sampler, [2, 4])(windows_of(s0, a0), 0, 0)
+    for r, n in enumerate([2, 4]):
+        alone = algorithm1_target(agent, sampler, n)(windows_of(s0, a0), 0, 0)
+        torch.testing.assert_close(both[r], alone[r])
+
+
+def test_a_predicted_terminal_stops_reward_and_bootstrap():
+    # The state's first coordinate counts steps (s' = s + e₀): terminal from step 2 on, half-terminal at 1.
+    agent = SimpleNamespace(gamma=GAMMA, streams=RunStreams([0]), probs=lambda s: torch.full((*s.shape[:-1], 2), 0.5),
+                            expected_q=lambda s: torch.full(s.shape[:-1], 100.0))
+    p_end = {1: 0.5, 2: 1.0}
+    terminal = lambda s: torch.tensor([p_end.get(int(round(float(x))), 0.0) for x in s[..., 0].flatten()]).view(s.shape[:-1])  # noqa: E731
+
+    def sampler(s0, a0, n, key):
+        return policy_rollout(lambda i, s, a: s[i] + torch.tensor([1.0, 0.0]), agent.probs, s0, a0, n, agent.streams,
+                              key, reward=lambda s, a, s1: torch.ones(s1.shape[:-1]), terminal=terminal)
+
+    s0, a0 = torch.zeros(1, 1, 2), torch.zeros(1, 1, dtype=torch.int64)
+    for n, expected in [(1, 1 + GAMMA * 0.5 * 100), (2, 1 + GAMMA * 0.5 + 0.0), (5, 1 + GAMMA * 0.5)]:
+        g = algorithm1_target(agent, sampler, n)(windows_of(s0, a0), 0, 0)
+        assert float(g) == pytest.approx(expected), n
+
+
+def test_k_rollouts_are_averaged():
+    # A policy that follows the sign of a coin: the K rollouts differ; the target is their mean.
+    agent, _ = linear_world()
+    agent.probs = lambda s: torch.full((*s.shape[:-1], 2), 0.5)
+    A, B, c, v = (torch.tensor(x, dtype=torch.float32) for x in (A_MAT, B_MAT, C_REW, V_VEC))
+    seen = {}
+
+    def sampler(s0, a0, n, key):
+        ro = policy_rollout(lambda i, s, a: s[i] @ A.T + B.T[a[i]], agent.probs, s0, a0, n, agent.streams, key,
+                            reward=lambda s, a, s1: s1 @ c)
+        seen["ro"] = ro
+        return ro
+
+    s0, a0 = torch.randn(2, 4, 2), torch.zeros(2, 4, dtype=torch.int64)
+    g = algorithm1_target(agent, sampler, 3, rollouts=5)(windows_of(s0, a0), 0, 0)
+    ro = seen["ro"]
+    assert ro.states.shape[2] == 20 and not torch.equal(ro.actions[:, :, :4], ro.actions[:, :, 4:8])
+    per = (GAMMA ** torch.arange(3.0)[None, :, None] * ro.rewards).sum(1) + GAMMA ** 3 * (ro.states[:, 3] @ v)
+    torch.testing.assert_close(g[:, 0], per.view(2, 5, 4).mean(1))
+
+
+def recorded_buffer(terminated: bool) -> PopulationBuffer:
+    """Two runs, one episode each of 6 steps with rewards 1, 2, 3, …; s_t = (t, 0)."""
+    obs = torch.stack([torch.arange(7.0), torch.zeros(7)], -1)[None].repeat(2, 1, 1)
+    ep = Episodes(obs, torch.zeros(2, 6, dtype=torch.int64), torch.arange(1.0, 7.0)[None].repeat(2, 1),
+                  torch.tensor([6, 6]), torch.tensor([terminated, terminated]))
+    buffer = PopulationBuffer(2, 20, 2)
+    buffer.add(ep)
+    return buffer
+
+
+@pytest.mark.parametrize("terminated", [True, False])
+def test_n_step_return_stops_at_the_episode_end(terminated):
+    buffer = recorded_buffer(terminated)
+    agent = SimpleNamespace(gamma=GAMMA, streams=RunStreams([0, 1]), expected_q=lambda s: 10 * s[..., 0])
+    w = buffer.sample_windows(agent.streams, ("t", 0), [1], 64)
+    t = w.start[:, 0, :, 0]  # (R, B) the start step
+    g = n_step_target(agent, 3)(w, 0, 0)[:, 0]
+    for r in range(2):
+        for b in range(64):
+            t0 = int(t[r, b])
+            m = min(3, 6 - t0)
+            ret = sum(GAMMA ** j * (t0 + j + 1) for j in range(m))
+            end_is_terminal = terminated and t0 + m == 6
+            expected = ret + (0.0 if end_is_terminal else GAMMA ** m * 10 * (t0 + m))
+            assert float(g[r, b]) == pytest.approx(expected, rel=1e-5), (t0, terminated)
+
+
+def test_one_step_n_step_return_is_td0():
+    exp = PlanningExperiment(PlanningConfig(critic="model_free", horizons=(0,), runs=2, episodes=2, hyperparams=FAST))
+    exp.step()
+    w = exp.buffer.sample_windows(exp.streams, ("critic", 1, 0), [1], 32)
+    torch.testing.assert_close(n_step_target(exp.agent, 1)(w, 1, 0), exp.agent.td_target(w, 1, 0))
+
+
+def test_every_critic_performs_the_same_number_of_critic_updates():
+    counts = {}
+    for critic, horizons in populations(CRITICS, [2]):
+        exp = PlanningExperiment(PlanningConfig(critic=critic, horizons=horizons, runs=2, hyperparams=FAST))
+        for _ in range(2):
+            exp.step()
+        counts[critic] = exp.agent.critic_opt.t
+    assert set(counts.values()) == {2 * FAST.critic_batches_per_episode}, counts
+
+
+def test_single_head_evaluation_equals_all_heads():
+    streams = RunStreams([0, 1])
+    model = MultiStepModel(streams, 2, 2, horizon=5, hidden=8, lr=1e-3, batches=1, batch_size=4)
+    model.target_std.uniform_(0.5, 2.0)  # per-head statistics must be the head's own
+    model.target_mean.normal_()
+    policy = lambda s: torch.softmax(torch.stack([s[..., 0], -s[..., 1]], -1), -1)  # noqa: E731
+    s0, a0 = torch.randn(2, 6, 2), torch.randint(0, 2, (2, 6))
+    ro = sample_multi_step(model, policy, s0, a0, 5, streams, ("plan", 0))
+    for i in range(1, 6):  # ŝᵢ = T̂ⁱ(s₀, a₀…a_{i−1}), from the predict that evaluates every head
+        every_head = model.predict(s0, ro.actions[:, :i].permute(0, 2, 1))[:, i - 1]
+        torch.testing.assert_close(ro.states[:, i], every_head)
+    one = OneStepModel(streams, 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4)
+    torch.testing.assert_close(one.predict(s0, a0), one._heads(s0[:, None], a0[:, None, :, None])[:, 0])
+
+
+def test_samplers_share_their_random_draws():
+    streams = RunStreams([5, 6])
+    one = OneStepModel(streams, 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4)
+    multi = MultiStepModel(streams, 2, 2, horizon=4, hidden=8, lr=1e-3, batches=1, batch_size=4)
+    coin = lambda s: torch.tensor([0.5, 0.5]).expand(*s.shape[:-1], 2)  # noqa: E731 - any state, same probs
+    s0, a0 = torch.randn(2, 16, 2), torch.randint(0, 2, (2, 16))
+    a = sample_one_step(one, coin, s0, a0, 4, streams, ("plan", 3, 1)).actions
+    b = sample_multi_step(multi, coin, s0, a0, 4, streams, ("plan", 3, 1)).actions
+    c = sample_multi_step(multi, coin, s0, a0, 4, streams, ("plan", 3, 2)).actions
+    assert torch.equal(a, b) and not torch.equal(b, c)
+
+
+def test_termination_model_is_calibrated_and_discriminates():
+    """Terminal states (s₀ > 1) are 1 in 50 transitions of a recorded buffer; the calibrated
+    probability must rank them first and average to the buffer's rate."""
+    g = torch.Generator().manual_seed(0)
+    runs, T = 2, 50
+    buffer = PopulationBuffer(runs, 5000, 2)
+    for e in range(60):
+        obs = torch.rand(runs, T + 1, 2, generator=g)  # non-terminal states in [0, 1)²
+        obs[:, T, 0] += 1.5  # the last one is terminal
+        buffer.add(Episodes(obs, torch.zeros(runs, T, dtype=torch.int64), torch.zeros(runs, T),
+                            torch.full((runs,), T), torch.ones(runs, dtype=torch.bool)))
+    model = TerminationModel(RunStreams([1, 2]), 2, hidden=32, lr=3e-3, batches=300, batch_size=64)
+    model.update(buffer, 0)
+    torch.testing.assert_close(model.prior_logit, torch.full((runs,), float(np.log(1 / 49))))
+    obs = torch.rand(runs, T + 1, 2, generator=g)
+    obs[:, T, 0] += 1.5
+    p = model.predict(obs[:, 1:])
+    terminal = torch.zeros(runs, T, dtype=torch.bool)
+    terminal[:, -1] = True
+    assert (episode_auroc(p, terminal, torch.ones(runs, T, dtype=torch.bool)) > 0.99).all()
+    assert (p[:, -1] > 0.5).all() and (p[:, :-1].mean(1) < 0.02).all()
+    never = recorded_buffer(terminated=False)  # a buffer that never saw an episode end predicts 0
+    model.update(never, 1)
+    assert float(model.predict(torch.randn(runs, 5, 2)).max().detach()) == 0.0
+
+
+def test_episode_auroc_counts_the_negatives_below_the_terminal_state():
+    p = torch.tensor([[0.1, 0.3, 0.2, 0.25], [0.1, 0.2, 0.0, 0.0]])
+    terminal = torch.tensor([[False, False, False, True], [False, False, False, False]])
+    mask = torch.tensor([[True] * 4, [True, True, False, False]])
+    auc = episode_auroc(p, terminal, mask)
+    assert float(auc[0]) == pytest.approx(2 / 3) and torch.isnan(auc[1])
+
+
+def test_a_population_of_horizons_equals_one_population_per_horizon():
+    cfg = PlanningConfig(critic="one_step", horizons=(1, 3), runs=2, episodes=2, hyperparams=FAST)
+    both = run_planning(cfg, progress=False)
+    for n in (1, 3):
+        alone = run_planning(replace(cfg, horizons=(n,)), progress=False)
+        a = both.returns[both.returns["horizon"] == n].reset_index(drop=True)
+        pd.testing.assert_frame_equal(a, alone.returns)
+        d = both.diagnostics[both.diagnostics["horizon"] == n].reset_index(drop=True)
+        pd.testing.assert_frame_equal(d, alone.diagnostics, rtol=1e-4)
+
+
+def test_same_seed_same_numbers():
+    cfg = PlanningConfig(critic="multi_step", horizons=(2,), runs=2, episodes=3, hyperparams=FAST)
+    a, b = run_planning(cfg, progress=False), run_planning(cfg, progress=False)
+    pd.testing.assert_frame_equal(a.returns, b.returns)
+    pd.testing.assert_frame_equal(a.diagnostics, b.diagnostics)
+    c = run_planning(replace(cfg, seed=1), progress=False)
+    assert not a.diagnostics["value_mean"].equals(c.diagnostics["value_mean"])
+
+
+def test_tuning_and_reported_seeds_are_disjoint():
+    tuning = set(run_seeds(TUNING_SEED, max(len(hp.critic_lrs) for hp in APPENDIX.values()) * TUNING_RUNS_PER_LR))
+    for preset, values in SPEC.presets.items():
+        reported = set(PlanningConfig(runs=values["runs"], seed=values["seed"]).slot_seeds())
+        assert not tuning & reported, preset
+    with pytest.raises(ParameterError, match="'seed'.*reserved for tuning"):
+        SPEC.resolve({"preset": "smoke", "seed": TUNING_SEED})
+
+
+def test_step_sizes_are_the_best_of_the_committed_tuning_sweeps():
+    for env_id, chosen in PLANNING_CRITIC_LR.items():
+        for critic, lr in chosen.items():
+            table = pd.read_csv(tuning_path(env_id, critic))
+            assert set(table["critic_lr"]) == set(APPENDIX[env_id].critic_lrs)
+            assert (table["seed"] == TUNING_SEED).all()
+            assert float(table.loc[table["auc"].idxmax(), "critic_lr"]) == lr, (env_id, critic)
+
+
+def test_claims_are_computed_from_the_data():
+    rows = []
+    auc = {("model_free", 0): 10, ("one_step", 1): 11, ("one_step", 3): 9, ("one_step", 10): 8,
+           ("multi_step", 1): 11, ("multi_step", 3): 30, ("multi_step", 10): 20}
+    for run in range(6):
+        for (critic, h), value in auc.items():
+            rows += [dict(env_id="CartPole-v1", run=run, episode=e, horizon=h, critic=critic,
+                          **{"return": value + run % 3 + e}) for e in range(4)]
+    claims = analysis.planning_claims(pd.DataFrame(rows)).set_index("claim")
+    assert claims["held"].tolist() == [True, True, True, True]
+    assert claims["estimate"].iloc[0] == pytest.approx(20.0)  # best multi-step n = 3, minus model-free
+    rows = [dict(r, env_id="Acrobot-v1") for r in rows]  # on Acrobot only n > 3 is in scope of claim 2
+    claims = analysis.planning_claims(pd.DataFrame(rows)).set_index("claim")
+    assert claims["estimate"].iloc[1] == pytest.approx(12.0)
+
+
+@pytest.mark.parametrize("bad,fragment", [
+    ({"critics": ["model_free", "dyna"]}, "'critics'"), ({"bootstrap": "gamma_n_minus_1"}, "'bootstrap'"),
+    ({"horizons": [0, 2]}, "'horizons'"), ({"horizons": [2, 2]}, "'horizons'"), ({"rollouts": 0}, "'rollouts'"),
+    ({"horizons": "[1, 2]"}, "as YAML"),
+])
+def test_bad_parameters_fail_before_any_work(bad, fragment):
+    with pytest.raises(ParameterError, match=fragment):
+        SPEC.resolve({"preset": "smoke", **bad})
+
+
+def test_config_checks_its_horizons():
+    with pytest.raises(ParameterError, match="'horizons'"):
+        PlanningConfig(critic="model_free", horizons=(3,))
+    with pytest.raises(ParameterError, match="'horizons'"):
+        PlanningConfig(critic="one_step", horizons=(0,))
+
+
+def test_notebook_fails_fast_on_a_bad_parameter(tmp_path):
+    with pytest.raises(papermill.PapermillExecutionError, match="ParameterError"):
+        run_notebook("02_planning", tmp_path, bootstrap="gamma")
+    assert not (tmp_path / "02_planning" / "planning.csv").exists()
+
+
+def test_notebook_writes_planning_csv(tmp_path):
+    out = run_notebook("02_planning", tmp_path)
+    df = pd.read_csv(out / "planning.csv")
+    smoke = SPEC.presets["smoke"]
+    assert list(df.columns[:6]) == ["env_id", "run", "episode", "horizon", "critic", "return"]
+    assert set(df["critic"]) == set(smoke["critics"]) and set(df["run"]) == set(range(smoke["runs"]))
+    assert set(df.loc[df["critic"] == "model_free", "horizon"]) == {0}
+    for critic in ("model_free_nstep", "one_step", "multi_step"):
+        assert set(df.loc[df["critic"] == critic, "horizon"]) == set(smoke["horizons"])
+    assert len(df) == df[["critic", "horizon", "run", "episode"]].drop_duplicates().shape[0]
+    assert set(df["episode"]) == set(range(smoke["episodes"]))
+    diag = pd.read_csv(out / "diagnostics.csv")
+    model_rows = diag[diag["critic"].isin(["one_step", "multi_step"])]
+    assert model_rows[["reward_mse", "termination_brier", "transition_mse"]].notna().all().all()
+    assert diag.loc[diag["critic"] == "model_free", "reward_mse"].isna().all()
+    claims = pd.read_csv(out / "claims.csv")
+    assert len(claims) == 4 and claims["held"].isin([True, False]).all()
+    assert (out / "auc.png").exists() and (out / "returns.png").exists() and (out / "diagnostics.png").exists()
