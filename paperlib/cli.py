@@ -11,7 +11,7 @@ from typing import Sequence
 
 from .config import CONTROL_ENV_IDS, PRESETS, NotebookSpec, ParameterError, default_preset, output_root
 from .planning import CRITICS
-from .planning_experiment import TUNING_HORIZON, TUNING_RUNS_PER_LR
+from .planning_experiment import TUNING_EPISODES, TUNING_HORIZON, TUNING_RUNS_PER_LR
 
 # Notebook order is the paper's order; each module holds its notebook's spec as SPEC.
 NOTEBOOK_MODULES: tuple[str, ...] = ("paperlib.theory", "paperlib.experiments", "paperlib.planning_experiment",
@@ -104,7 +104,13 @@ def cmd_tune_critic(args: argparse.Namespace) -> int:
     table = tune_critic_lr(args.env_id, args.critic, args.episodes, args.runs_per_lr, args.horizon)
     print(f"{args.env_id}, critic {args.critic}: critic step sizes on tuning seeds (base {TUNING_SEED})\n"
           f"{table.to_string(index=False)}")
-    path = tuning_path(args.env_id, args.critic)
+    episodes = int(table["episodes"].iloc[0])
+    committed = (episodes == TUNING_EPISODES[args.env_id] and args.runs_per_lr == TUNING_RUNS_PER_LR
+                 and args.horizon == TUNING_HORIZON)
+    # Only the sweep 02_planning's step sizes come from may land on its committed evidence.
+    path = tuning_path(args.env_id, args.critic) if committed else (
+        Path(output_root()) / "tuning" / f"critic_lr_{args.env_id}_{args.critic}_{episodes}ep_"
+                                         f"{args.runs_per_lr}x_n{args.horizon}.csv")
     if args.output_dir:
         path = Path(args.output_dir) / "tuning" / "planning" / path.name
     save_csv(table, path, vars(args) | {"func": None})
@@ -138,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_list.set_defaults(func=cmd_list)
     p_rep = sub.add_parser("reproduce", help="run the notebooks in order under papermill")
     p_rep.add_argument("--preset", default=default_preset(), choices=PRESETS,
-                       help="smoke: seconds per notebook; quick: the paper in ~30 min on 2 cores; "
+                       help="smoke: seconds per notebook; quick: every notebook in about 40 min on 2 cores; "
                             "paper: appendix settings and 50 runs")
     p_rep.add_argument("--only", nargs="+", metavar="NOTEBOOK", help="run only these notebooks (by name)")
     p_rep.add_argument("--output-dir", help="root of the results (default: outputs/)")
@@ -152,7 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"horizon n of the n-step and model-based targets (default {TUNING_HORIZON})")
     p_tune.add_argument("--episodes", type=_positive, help="episodes per run (default: the domain's tuning budget)")
     p_tune.add_argument("--runs-per-lr", type=_positive, default=TUNING_RUNS_PER_LR)
-    p_tune.add_argument("--output-dir", help="root of the results (default: the committed outputs/tuning/planning/)")
+    p_tune.add_argument("--output-dir", help="root of the results (default: outputs/tuning/; the committed "
+                                             "outputs/tuning/planning/ for the default sweep)")
     p_tune.set_defaults(func=cmd_tune_critic)
     p_rew = sub.add_parser("check-reward-lr", help="does the appendix's reward step size train under Adam?")
     p_rew.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)

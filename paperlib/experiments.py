@@ -33,11 +33,13 @@ CRITIC_LR: dict[str, float] = {"CartPole-v1": 0.025, "Acrobot-v1": 0.0025, "Luna
 TUNING_SEED = 9  # base seed of every tuning run; reported runs never use it
 
 
-# Intra-op threads of the control experiments' runners. Their tensors are small (a population of
-# a few runs does thousands of sub-millisecond operations per episode) and waking a second
-# OpenMP thread costs more than it saves: on the 2-core development machine one thread was
-# faster at every population size measured, R = 50 included (benchmarks/planning.py prints
-# it). One thread also makes a run's numbers independent of the machine's core count.
+# Intra-op threads of the control experiments' runners (``threads=None``: torch's own setting).
+# Their tensors are small: a population does thousands of sub-millisecond operations per episode,
+# and each one that wakes a second OpenMP thread pays for it. On the 2-core development machine,
+# while its host was contended, two threads were up to 3.8x slower than one (an Acrobot planning
+# population); while it was quiet, two were up to 1.7x faster (an accuracy population of 10 runs).
+# One thread is never the catastrophic case, makes a run's numbers independent of the machine's
+# core count, and leaves the other cores to other runs (one single-threaded process per core).
 CONTROL_THREADS = 1
 
 

@@ -42,3 +42,17 @@ def test_cli_reproduce_runs_a_notebook(tmp_path):
     out = tmp_path / "smoke" / "00_theory"
     assert (out / "00_theory.ipynb").exists()
     assert not list(out.glob(".*running*")) and list(out.glob("*.png")) and list(out.glob("*.csv"))
+
+
+def test_cli_tuning_with_other_settings_never_overwrites_the_committed_sweep(tmp_path, monkeypatch, capsys):
+    from paperlib.planning_experiment import tuning_path
+
+    committed = tuning_path("CartPole-v1", "model_free")
+    before = committed.read_bytes()
+    monkeypatch.setenv("PAPERLIB_OUTPUT_ROOT", str(tmp_path))
+    assert main(["tune-critic", "--env-id", "CartPole-v1", "--episodes", "2", "--runs-per-lr", "1"]) == 0
+    assert committed.read_bytes() == before
+    assert (tmp_path / "tuning" / "critic_lr_CartPole-v1_model_free_2ep_1x_n3.csv").exists()
+    with pytest.raises(SystemExit):
+        main(["tune-critic", "--env-id", "CartPole-v1", "--episodes", "0"])
+    assert "expected an integer >= 1" in capsys.readouterr().err

@@ -79,33 +79,35 @@ def auc_figure(returns: pd.DataFrame) -> plt.Figure:
 
 def diagnostics_figure(diagnostics: pd.DataFrame, best: dict[tuple[str, str], int],
                        smooth: int | None = None) -> plt.Figure:
-    """Per critic at its best horizon, by episode: the critic's mean value over the true mean discounted
-    return (1 is right; a collapse shows as a runaway ratio), and the models' held-out errors."""
+    """Per critic at its best horizon, by episode: the critic's mean Q(s_t, a_t) (solid) against the
+    true mean discounted return of the episode (dashed), and the models' held-out errors."""
     style()
-    panels = [("value_over_return", "critic value / true discounted return", "log"),
-              ("termination_auroc", "termination AUROC (held-out episode)", "linear"),
+    panels = [("termination_auroc", "termination AUROC", "linear"),
               ("termination_brier", "termination Brier score", "log"),
               ("reward_mse", "reward model squared error", "log"),
               ("transition_mse", "transition error at the critic's n", "log")]
     env_ids = sorted(diagnostics["env_id"].unique())
-    fig, axes = plt.subplots(len(env_ids), len(panels), figsize=(4 * len(panels), 3.2 * len(env_ids)),
+    fig, axes = plt.subplots(len(env_ids), 1 + len(panels), figsize=(4.2 * (1 + len(panels)), 3.4 * len(env_ids)),
                              squeeze=False)
-    data = diagnostics.assign(value_over_return=diagnostics["value_mean"] / diagnostics["return_mean"])
     for row, env_id in zip(axes, env_ids):
-        d = data[data["env_id"] == env_id]
+        d = diagnostics[diagnostics["env_id"] == env_id]
         k = smooth or max(1, d["episode"].nunique() // 20)
-        for ax, (col, title, scale) in zip(row, panels):
-            for critic in CRITIC_COLOURS:
-                if (env_id, critic) not in best or col not in d:
-                    continue
-                sel = d[(d["critic"] == critic) & (d["horizon"] == best[(env_id, critic)])]
-                if sel[col].notna().sum() == 0:
-                    continue
-                c = _curve(sel.dropna(subset=[col]), col, k)
-                ax.plot(c.index, c["mean"], color=CRITIC_COLOURS[critic], label=_label(critic, best[(env_id, critic)]))
-            if col == "value_over_return":
-                ax.axhline(1.0, color="k", lw=0.8, ls=":")
-            ax.set(xlabel="episode", title=f"{env_id}: {title}", yscale=scale)
+        for critic in CRITIC_COLOURS:
+            if (env_id, critic) not in best:
+                continue
+            h = best[(env_id, critic)]
+            sel = d[(d["critic"] == critic) & (d["horizon"] == h)]
+            colour, label = CRITIC_COLOURS[critic], _label(critic, h)
+            for ax, col, ls in ((row[0], "value_mean", "-"), (row[0], "return_mean", "--")):
+                c = _curve(sel, col, k)
+                ax.plot(c.index, c["mean"], color=colour, ls=ls, label=label if ls == "-" else None)
+            for ax, (col, _, _) in zip(row[1:], panels):
+                if col in sel and sel[col].notna().any():
+                    c = _curve(sel.dropna(subset=[col]), col, k)
+                    ax.plot(c.index, c["mean"], color=colour, label=label)
+        row[0].set(xlabel="episode", ylabel=env_id, title="critic Q (solid), true return (dashed)")
         row[0].legend(fontsize=7)
+        for ax, (_, title, scale) in zip(row[1:], panels):
+            ax.set(xlabel="episode", title=title, yscale=scale)
     fig.tight_layout()
     return fig
