@@ -62,8 +62,8 @@ def main() -> None:
         for n in (3, 10):
             costs = {}
             for critic in CRITICS:
-                cfg = PlanningConfig(env_id=args.env_id, critic=critic, horizons=(0,) if critic == "model_free" else (n,),
-                                     runs=args.runs)
+                horizons = (0,) if critic == "model_free" else (n,)
+                cfg = PlanningConfig(env_id=args.env_id, critic=critic, horizons=horizons, runs=args.runs)
                 costs[critic] = target_cost(warm(cfg), args.repeats)
             line = "  ".join(f"{c} {costs[c] * 1e3:.2f} ms ({costs[c] / costs['model_free']:.1f}x)" for c in CRITICS)
             print(f"  n={n:<2} {line}", flush=True)

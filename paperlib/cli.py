@@ -11,7 +11,8 @@ from typing import Sequence
 
 from .config import CONTROL_ENV_IDS, PRESETS, NotebookSpec, ParameterError, default_preset, output_root
 from .planning import CRITICS
-from .planning_experiment import TUNING_EPISODES, TUNING_HORIZON, TUNING_RUNS_PER_LR
+from .planning_experiment import (REWARD_CHECK_LRS, REWARD_CHECK_RUNS, TUNING_EPISODES, TUNING_HORIZON,
+                                  TUNING_RUNS_PER_LR)
 
 # Notebook order is the paper's order; each module holds its notebook's spec as SPEC.
 NOTEBOOK_MODULES: tuple[str, ...] = ("paperlib.theory", "paperlib.experiments", "paperlib.planning_experiment",
@@ -105,29 +106,38 @@ def cmd_tune_critic(args: argparse.Namespace) -> int:
     print(f"{args.env_id}, critic {args.critic}: critic step sizes on tuning seeds (base {TUNING_SEED})\n"
           f"{table.to_string(index=False)}")
     episodes = int(table["episodes"].iloc[0])
-    committed = (episodes == TUNING_EPISODES[args.env_id] and args.runs_per_lr == TUNING_RUNS_PER_LR
-                 and args.horizon == TUNING_HORIZON)
-    # Only the sweep 02_planning's step sizes come from may land on its committed evidence.
-    path = tuning_path(args.env_id, args.critic) if committed else (
-        Path(output_root()) / "tuning" / f"critic_lr_{args.env_id}_{args.critic}_{episodes}ep_"
-                                         f"{args.runs_per_lr}x_n{args.horizon}.csv")
-    if args.output_dir:
-        path = Path(args.output_dir) / "tuning" / "planning" / path.name
+    default = (episodes == TUNING_EPISODES[args.env_id] and args.runs_per_lr == TUNING_RUNS_PER_LR
+               and args.horizon == TUNING_HORIZON)
+    name = f"critic_lr_{args.env_id}_{args.critic}_{episodes}ep_{args.runs_per_lr}x_n{args.horizon}.csv"
+    path = _tuning_output(args, tuning_path(args.env_id, args.critic) if default else None, name)
     save_csv(table, path, vars(args) | {"func": None})
     print(f"written: {path}")
     return 0
 
 
 def cmd_check_reward_lr(args: argparse.Namespace) -> int:
-    from .planning_experiment import reward_lr_check
+    from .planning_experiment import reward_lr_check, reward_lr_path
     from .results import save_csv
 
     table = reward_lr_check(args.env_id, args.lrs, args.episodes, args.runs)
     print(table.to_string(index=False))
-    path = Path(args.output_dir or output_root()) / "tuning" / f"reward_lr_{args.env_id}.csv"
+    episodes = int(table["episodes"].iloc[0])
+    default = (tuple(args.lrs) == REWARD_CHECK_LRS and args.runs == REWARD_CHECK_RUNS
+               and episodes == TUNING_EPISODES[args.env_id] // 2)
+    name = f"reward_lr_{args.env_id}_{episodes}ep_{args.runs}x.csv"
+    path = _tuning_output(args, reward_lr_path(args.env_id) if default else None, name)
     save_csv(table, path, vars(args) | {"func": None})
     print(f"written: {path}")
     return 0
+
+
+def _tuning_output(args: argparse.Namespace, committed: Path | None, name: str) -> Path:
+    """Where a sweep is written: under --output-dir if given; else on the committed evidence only for
+    the default settings (``committed``), and beside it under $PAPERLIB_OUTPUT_ROOT/tuning/ otherwise,
+    so a sweep with other settings never replaces what the notebooks read."""
+    if args.output_dir:
+        return Path(args.output_dir) / "tuning" / (committed.name if committed else name)
+    return committed or Path(output_root()) / "tuning" / name
 
 
 def _positive(text: str) -> int:
@@ -158,15 +168,16 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"horizon n of the n-step and model-based targets (default {TUNING_HORIZON})")
     p_tune.add_argument("--episodes", type=_positive, help="episodes per run (default: the domain's tuning budget)")
     p_tune.add_argument("--runs-per-lr", type=_positive, default=TUNING_RUNS_PER_LR)
-    p_tune.add_argument("--output-dir", help="root of the results (default: outputs/tuning/; the committed "
-                                             "outputs/tuning/planning/ for the default sweep)")
+    p_tune.add_argument("--output-dir", help="root of the results (default: the committed outputs/tuning/planning/ "
+                                             "for the default sweep, $PAPERLIB_OUTPUT_ROOT/tuning/ otherwise)")
     p_tune.set_defaults(func=cmd_tune_critic)
     p_rew = sub.add_parser("check-reward-lr", help="does the appendix's reward step size train under Adam?")
     p_rew.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)
-    p_rew.add_argument("--lrs", type=float, nargs="+", default=[0.1, 0.01, 0.001])
+    p_rew.add_argument("--lrs", type=float, nargs="+", default=list(REWARD_CHECK_LRS))
     p_rew.add_argument("--episodes", type=_positive, help="episodes per run (default: half the tuning budget)")
-    p_rew.add_argument("--runs", type=_positive, default=4)
-    p_rew.add_argument("--output-dir", help="root of the results (default: outputs/)")
+    p_rew.add_argument("--runs", type=_positive, default=REWARD_CHECK_RUNS)
+    p_rew.add_argument("--output-dir", help="root of the results (default: the committed outputs/tuning/ for the "
+                                            "default check, $PAPERLIB_OUTPUT_ROOT/tuning/ otherwise)")
     p_rew.set_defaults(func=cmd_check_reward_lr)
     return parser
 

@@ -69,8 +69,8 @@ def state_at(rollout: Rollout, n: torch.Tensor) -> torch.Tensor:
 
 
 def n_step_target(agent: MeanActorCritic, n: int | Sequence[int] | torch.Tensor) -> TargetFn:
-    """G = Σ_{j<m} γʲ r_{t+j} + γᵐ Σ_{a'} π(a'|s_{t+m}) Q_target(s_{t+m}, a'), m = min(n, steps to the episode's end),
-    from real experience; no bootstrap past a terminal state, a bootstrap past a truncation.
+    """G = Σ_{j<m} γʲ r_{t+j} + γᵐ Σ_{a'} π(a'|s_{t+m}) Q_target(s_{t+m}, a') from real experience, with
+    m = min(n, steps to the episode's end): no bootstrap past a terminal state, a bootstrap past a truncation.
 
     ``n`` is one horizon or one per run. The replayed rewards come from older policies and are
     not corrected for it (as in the usual n-step DQN-style returns). With n = 1 this is the
@@ -125,8 +125,8 @@ def model_sampler(transition: OneStepModel | MultiStepModel, agent: MeanActorCri
     return sampler
 
 
-def critic_target(critic: str, agent: MeanActorCritic, n: int | Sequence[int] | torch.Tensor, rollouts: int = 1, bootstrap: str = "gamma_n",
-                  transition: OneStepModel | MultiStepModel | None = None, reward: RewardModel | None = None,
+def critic_target(critic: str, agent: MeanActorCritic, n: int | Sequence[int] | torch.Tensor, rollouts: int = 1,
+                  bootstrap: str = "gamma_n", transition: OneStepModel | MultiStepModel | None = None, reward: RewardModel | None = None,
                   termination: TerminationModel | None = None) -> TargetFn:
     """The critic's target G by name (one of ``CRITICS``); the model-based ones need their three models."""
     if critic == "model_free":

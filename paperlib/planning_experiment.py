@@ -124,7 +124,8 @@ class PlanningExperiment(PopulationExperiment):
         if cfg.critic in MODEL_CRITICS:
             common = transition_kwargs(hp, self.envs)
             transition = (MultiStepModel(self.streams, d, A, max(cfg.horizons), name="transition", **common)
-                          if cfg.critic == "multi_step" else OneStepModel(self.streams, d, A, name="transition", **common))
+                          if cfg.critic == "multi_step" else
+                          OneStepModel(self.streams, d, A, name="transition", **common))
             th = cfg.termination
             self.models = {
                 "transition": transition,
@@ -274,8 +275,12 @@ def tune_critic_lr(env_id: str, critic: str = "model_free", episodes: int | None
                                            "episodes", "runs", "seed"]]
 
 
-def reward_lr_check(env_id: str, lrs: Sequence[float] = (0.1, 0.01, 0.001), episodes: int | None = None,
-                    runs: int = 4, progress: bool = True) -> pd.DataFrame:
+REWARD_CHECK_LRS = (0.1, 0.01, 0.001)  # the appendix's 0.1 (Cart Pole, Acrobot) and two smaller ones
+REWARD_CHECK_RUNS = 4
+
+
+def reward_lr_check(env_id: str, lrs: Sequence[float] = REWARD_CHECK_LRS, episodes: int | None = None,
+                    runs: int = REWARD_CHECK_RUNS, progress: bool = True) -> pd.DataFrame:
     """Does the appendix's reward step size train under Adam? The reward model's held-out error
     (on each episode before it trains on it) at each step size, one-step planning at n = 1, tuning seeds."""
     episodes = episodes or TUNING_EPISODES[env_id] // 2
@@ -354,12 +359,22 @@ def tuned_step_sizes(env_id: str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def tuning_dir() -> Path:
+    """The committed tuning evidence: outputs/tuning/ of the checkout (not $PAPERLIB_OUTPUT_ROOT)."""
+    return repo_root() / "outputs" / "tuning"
+
+
 def tuning_path(env_id: str, critic: str) -> Path:
     """Where the committed tuning table of one (domain, critic) lives."""
-    return repo_root() / "outputs" / "tuning" / "planning" / f"critic_lr_{env_id}_{critic}.csv"
+    return tuning_dir() / "planning" / f"critic_lr_{env_id}_{critic}.csv"
+
+
+def reward_lr_path(env_id: str) -> Path:
+    """Where the committed reward step-size check of one domain lives."""
+    return tuning_dir() / f"reward_lr_{env_id}.csv"
 
 
 def reward_lr_evidence(env_id: str) -> pd.DataFrame:
-    """The committed reward step-size check of ``env_id`` (outputs/tuning/reward_lr_<env>.csv), if any."""
-    path = repo_root() / "outputs" / "tuning" / f"reward_lr_{env_id}.csv"
+    """The committed reward step-size check of ``env_id`` (``reward_lr_path``), if any."""
+    path = reward_lr_path(env_id)
     return pd.read_csv(path) if path.exists() else pd.DataFrame()

@@ -91,7 +91,9 @@ def test_a_predicted_terminal_stops_reward_and_bootstrap():
     agent = SimpleNamespace(gamma=GAMMA, streams=RunStreams([0]), probs=lambda s: torch.full((*s.shape[:-1], 2), 0.5),
                             expected_q=lambda s: torch.full(s.shape[:-1], 100.0))
     p_end = {1: 0.5, 2: 1.0}
-    terminal = lambda s: torch.tensor([p_end.get(int(round(float(x))), 0.0) for x in s[..., 0].flatten()]).view(s.shape[:-1])  # noqa: E731
+
+    def terminal(s):
+        return torch.tensor([p_end.get(int(round(float(x))), 0.0) for x in s[..., 0].flatten()]).view(s.shape[:-1])
 
     def sampler(s0, a0, n, key):
         return policy_rollout(lambda i, s, a: s[i] + torch.tensor([1.0, 0.0]), agent.probs, s0, a0, n, agent.streams,

@@ -20,6 +20,14 @@ def _curve(df: pd.DataFrame, column: str, smooth: int) -> pd.DataFrame:
     return c[["mean", "ci95"]].rolling(smooth, min_periods=1, center=True).mean()
 
 
+def _at_best(data: pd.DataFrame, env_id: str, best: dict[tuple[str, str], int]):
+    """(critic, its best horizon, its rows of ``data``) for each critic of ``env_id`` in ``best``."""
+    for critic in CRITIC_COLOURS:
+        if (env_id, critic) in best:
+            h = best[(env_id, critic)]
+            yield critic, h, data[(data["critic"] == critic) & (data["horizon"] == h)]
+
+
 def _label(critic: str, horizon: int) -> str:
     return CRITIC_LABELS[critic] + ("" if critic == "model_free" else f", n = {horizon}")
 
@@ -32,11 +40,8 @@ def returns_figure(returns: pd.DataFrame, best: dict[tuple[str, str], int], smoo
     for ax, env_id in zip(axes[0], env_ids):
         data = returns[returns["env_id"] == env_id]
         k = smooth or max(1, data["episode"].nunique() // 20)
-        for critic in CRITIC_COLOURS:
-            if (env_id, critic) not in best:
-                continue
-            h = best[(env_id, critic)]
-            c = _curve(data[(data["critic"] == critic) & (data["horizon"] == h)], "return", k)
+        for critic, h, sel in _at_best(data, env_id, best):
+            c = _curve(sel, "return", k)
             ax.plot(c.index, c["mean"], color=CRITIC_COLOURS[critic], label=_label(critic, h))
             ax.fill_between(c.index, c["mean"] - c["ci95"], c["mean"] + c["ci95"], color=CRITIC_COLOURS[critic],
                             alpha=0.15)
@@ -92,11 +97,7 @@ def diagnostics_figure(diagnostics: pd.DataFrame, best: dict[tuple[str, str], in
     for row, env_id in zip(axes, env_ids):
         d = diagnostics[diagnostics["env_id"] == env_id]
         k = smooth or max(1, d["episode"].nunique() // 20)
-        for critic in CRITIC_COLOURS:
-            if (env_id, critic) not in best:
-                continue
-            h = best[(env_id, critic)]
-            sel = d[(d["critic"] == critic) & (d["horizon"] == h)]
+        for critic, h, sel in _at_best(d, env_id, best):
             colour, label = CRITIC_COLOURS[critic], _label(critic, h)
             for ax, col, ls in ((row[0], "value_mean", "-"), (row[0], "return_mean", "--")):
                 c = _curve(sel, col, k)
