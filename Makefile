@@ -2,6 +2,7 @@
 PYTHON ?= python3
 VENV   ?= .venv
 PRESET ?= quick
+WORKERS ?= 2
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.paperlib-installed
 
@@ -14,7 +15,7 @@ $(STAMP): environment.txt pyproject.toml
 	touch $(STAMP)
 
 reproduce: $(STAMP)
-	$(BIN)/paperlib reproduce --preset $(PRESET)
+	$(BIN)/paperlib reproduce --preset $(PRESET) --workers $(WORKERS)
 
 # Unit tests, then nbval over every notebook at the smoke preset.
 test: $(STAMP)

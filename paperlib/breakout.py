@@ -445,7 +445,7 @@ SPEC = NotebookSpec(
                       max_horizon=4, target="delta", residual_blocks=3, unit_size=8, latent_size=64,
                       final_conv_size=8, batch_size=1, lr=5e-4, train_steps=20, eval_starts=24,
                       random_episodes=2, example_rows=2, device="auto", retrain=False, rebuild_data=False),
-        "quick": dict(seed=0, episodes=10, test_episodes=2, max_episode_steps=2000, epsilon=0.05,
+        "quick": dict(seed=0, episodes=10, test_episodes=4, max_episode_steps=2000, epsilon=0.05,
                       frame_skip=4, sticky_prob=0.0, frame_size="64x64", grayscale=True, history=4,
                       max_horizon=10, target="delta", residual_blocks=3, unit_size=16, latent_size=512,
                       final_conv_size=8, batch_size=1, lr=5e-4, train_steps=5000, eval_starts=400,

@@ -16,7 +16,7 @@ from .planning_experiment import (REWARD_CHECK_LRS, REWARD_CHECK_RUNS, TUNING_EP
 
 # Notebook order is the paper's order; each module holds its notebook's spec as SPEC.
 NOTEBOOK_MODULES: tuple[str, ...] = ("paperlib.theory", "paperlib.experiments", "paperlib.planning_experiment",
-                                     "paperlib.breakout")
+                                     "paperlib.breakout", "paperlib.report")
 
 
 def notebook_specs() -> list[NotebookSpec]:
@@ -82,19 +82,98 @@ def run_notebook(spec: NotebookSpec, preset: str, parameters: dict, output_dir: 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     specs = _spec_by_name(args.only)
     root = Path(args.output_dir) if args.output_dir else output_root()
-    jobs = [(spec, job) for spec in specs for job in spec.jobs(args.preset)]
+    jobs = []
+    for spec in specs:
+        for job in spec.jobs(args.preset):
+            job = dict(job)
+            subdir = job.pop("subdir", "")
+            jobs.append((spec, job, subdir, root / args.preset / spec.name / subdir))
+    # The report reads what the others wrote: it runs alone, after them.
+    report = [j for j in jobs if j[0].name == "04_report"]
+    work = [j for j in jobs if j[0].name != "04_report"]
     start = time.perf_counter()
-    for i, (spec, job) in enumerate(jobs, 1):
-        job = dict(job)
-        subdir = job.pop("subdir", "")
-        out = root / args.preset / spec.name / subdir
-        label = f"{spec.name}" + (f" [{subdir}]" if subdir else "")
-        print(f"\n=== [{i}/{len(jobs)}] {label} at preset {args.preset!r} -> {out}", flush=True)
-        t0 = time.perf_counter()
-        run_notebook(spec, args.preset, job, out, log_output=not args.quiet)
-        print(f"=== [{i}/{len(jobs)}] {label} done in {time.perf_counter() - t0:.0f} s", flush=True)
+    for batch in (work, report):
+        _run_jobs(batch, args.preset, args.workers, not args.quiet, root / args.preset)
     print(f"\npaperlib: {len(jobs)} notebook runs in {time.perf_counter() - start:.0f} s under {root / args.preset}")
     return 0
+
+
+def _run_job(name: str, job: dict, preset: str, out: Path, log_output: bool) -> float:
+    """One notebook run by name (a spec holds functions, which a worker process cannot be sent)."""
+    t0 = time.perf_counter()
+    run_notebook(_spec_by_name([name])[0], preset, job, out, log_output=log_output)
+    return time.perf_counter() - t0
+
+
+def _run_jobs(jobs: list, preset: str, workers: int, log_output: bool, base: Path) -> None:
+    """Run notebook jobs, ``workers`` at a time, recording each one's wall time in ``base``/timings.csv.
+
+    With more than one worker (and more than one job), each job runs in its own process with one
+    thread (OMP_NUM_THREADS=1), so that they do not oversubscribe the cores. If a job fails, the
+    jobs not yet started are cancelled, the finished ones' times are kept, and the error is raised.
+    """
+    if workers == 1 or len(jobs) <= 1:
+        for i, (spec, job, subdir, out) in enumerate(jobs, 1):
+            label = spec.name + (f" [{subdir}]" if subdir else "")
+            print(f"\n=== [{i}/{len(jobs)}] {label} at preset {preset!r} -> {out}", flush=True)
+            seconds = _run_job(spec.name, job, preset, out, log_output)
+            print(f"=== [{i}/{len(jobs)}] {label} done in {seconds:.0f} s", flush=True)
+            _record_timings(base, [(spec.name, subdir, seconds)], workers=1)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_one_thread)
+    try:
+        futures = {pool.submit(_run_job, spec.name, job, preset, out, False): (spec.name, subdir)
+                   for spec, job, subdir, out in _longest_first(jobs, base)}
+        print(f"\n=== {len(jobs)} notebook runs at preset {preset!r}, {workers} at a time", flush=True)
+        for done, future in enumerate(as_completed(futures), 1):
+            name, subdir = futures[future]
+            seconds = future.result()
+            print(f"=== [{done}/{len(jobs)}] {name}" + (f" [{subdir}]" if subdir else "")
+                  + f" done in {seconds:.0f} s", flush=True)
+            _record_timings(base, [(name, subdir, seconds)], workers=workers)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _longest_first(jobs: list, base: Path) -> list:
+    """Jobs ordered so that the longest start first (fewer idle workers at the end): by the times an
+    earlier run recorded in ``base``/timings.csv, else the later notebooks first (Breakout is the
+    longest single job at the quick preset)."""
+    import pandas as pd
+
+    path = base / "timings.csv"
+    known = {}
+    if path.exists():
+        t = pd.read_csv(path, keep_default_na=False)
+        known = {(r.notebook, r.job): float(r.seconds) for r in t.itertuples()}
+    order = {name: i for i, name in enumerate(sorted({j[0].name for j in jobs}))}
+    return sorted(jobs, key=lambda j: (-known.get((j[0].name, j[2]), float("inf")), -order[j[0].name]))
+
+
+def _one_thread() -> None:
+    import os
+
+    os.environ["OMP_NUM_THREADS"] = "1"  # read by each notebook's kernel, a child of this worker
+    os.environ["MKL_NUM_THREADS"] = "1"
+
+
+def _record_timings(base: Path, times: list[tuple[str, str, float]], workers: int) -> None:
+    """Merge these runs' wall times into ``base``/timings.csv (a rerun replaces its own rows)."""
+    import pandas as pd
+
+    from .results import save_csv
+
+    path = base / "timings.csv"
+    new = pd.DataFrame(times, columns=["notebook", "job", "seconds"]).assign(workers=workers)
+    new["seconds"] = new["seconds"].round(1)
+    if path.exists():
+        old = pd.read_csv(path, keep_default_na=False)
+        keep = ~old.set_index(["notebook", "job"]).index.isin(new.set_index(["notebook", "job"]).index)
+        new = pd.concat([old[keep], new], ignore_index=True)
+    save_csv(new.sort_values(["notebook", "job"]), path)
 
 
 def cmd_tune_critic(args: argparse.Namespace) -> int:
@@ -159,6 +238,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_rep.add_argument("--only", nargs="+", metavar="NOTEBOOK", help="run only these notebooks (by name)")
     p_rep.add_argument("--output-dir", help="root of the results (default: outputs/)")
     p_rep.add_argument("--quiet", action="store_true", help="do not stream the notebooks' own output")
+    p_rep.add_argument("--workers", type=_positive, default=1,
+                       help="notebook runs at a time, each on one thread (default 1: in order, PyTorch's threads)")
     p_rep.set_defaults(func=cmd_reproduce)
     p_tune = sub.add_parser("tune-critic", help="sweep the appendix's critic step sizes on tuning seeds")
     p_tune.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)

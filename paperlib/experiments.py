@@ -73,6 +73,9 @@ class AccuracyConfig:
     critic_lr: float | None = None  # None: CRITIC_LR[env_id]
     transition_lr: float | None = None  # None: the appendix value (tuned for the one-step model)
     hyperparams: ControlHyperparams | None = None  # None: the appendix column of env_id
+    # True: every optimizer keeps one step count for all its networks, the behaviour before per-row
+    # counts (nets.StackedAdam), kept to measure what the change did.
+    shared_adam_steps: bool = False
 
     def __post_init__(self) -> None:
         check_env_id(self.env_id)
@@ -148,9 +151,25 @@ class AccuracyExperiment(PopulationExperiment):
         self.models = {"one_step": OneStepModel(self.streams, d, A, **common),
                        "multi_step": MultiStepModel(self.streams, d, A, cfg.max_horizon, **common)
                        } if with_models else {}
+        if cfg.shared_adam_steps:
+            for opt in (self.agent.actor_opt, self.agent.critic_opt, *(m.opt for m in self.models.values())):
+                opt.share_step_count()
 
     def measure(self, ep: Episodes) -> dict[str, HorizonErrors]:
         return {name: prediction_errors(model, ep, self.cfg.max_horizon) for name, model in self.models.items()}
+
+
+def adam_step_effect(cfg: AccuracyConfig, per_row: pd.DataFrame, episodes: int) -> pd.DataFrame:
+    """What per-row Adam step counts changed: the first ``episodes`` episodes of ``cfg`` run again with one
+    shared step count, against the same episodes of ``per_row`` (the errors of ``cfg`` as run).
+
+    Per (step count, model, horizon): the mean over runs of the AUC over those episodes.
+    """
+    shared = run_accuracy(replace(cfg, episodes=episodes, shared_adam_steps=True), progress=False).errors
+    parts = [("per network (now)", per_row[per_row["episode"] < episodes]), ("shared (before)", shared)]
+    auc = pd.concat([e.groupby(["model", "horizon", "run"], as_index=False)["mse"].mean().assign(adam_steps=name)
+                     for name, e in parts], ignore_index=True)
+    return auc.groupby(["adam_steps", "model", "horizon"], as_index=False)["mse"].mean()
 
 
 def transition_kwargs(hp: ControlHyperparams, envs: EnvPopulation, target: str = "delta",
@@ -231,6 +250,8 @@ def domain_jobs(preset: str) -> list[dict]:
 def _accuracy_jobs(preset: str) -> list[dict]:
     jobs = domain_jobs(preset)
     jobs[0]["compare_targets"] = True  # the delta/absolute comparison, on Cart Pole
+    if preset != "smoke":
+        jobs[0]["adam_check_episodes"] = 25  # where the shared step count mattered: the first episodes
     return jobs
 
 
@@ -244,14 +265,16 @@ SPEC = NotebookSpec(
         Param("max_horizon", "int", "largest prediction horizon H (= multi-step functions n)", minimum=1),
         Param("target", "str", "what both models regress", TARGETS),
         Param("compare_targets", "bool", "also run the other target setting and compare"),
+        Param("adam_check_episodes", "int", "first episodes run again with one shared Adam step count, to show "
+                                            "what per-network step counts changed (0: skip)", minimum=0),
     ),
     presets={
         "smoke": dict(seed=0, env_id="CartPole-v1", runs=2, episodes=4, max_horizon=5, target="delta",
-                      compare_targets=False),
+                      compare_targets=False, adam_check_episodes=2),
         "quick": dict(seed=0, env_id="CartPole-v1", runs=10, episodes=100, max_horizon=20, target="delta",
-                      compare_targets=False),
+                      compare_targets=False, adam_check_episodes=0),
         "paper": dict(seed=0, env_id="CartPole-v1", runs=50, episodes=300, max_horizon=30, target="delta",
-                      compare_targets=False),
+                      compare_targets=False, adam_check_episodes=0),
     },
     jobs=_accuracy_jobs,
 )

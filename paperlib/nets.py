@@ -97,63 +97,94 @@ class StackedMLP:
 
 
 class StackedAdam:
-    """Adam (Kingma & Ba) over stacked parameters, with a step size per run.
+    """Adam (Kingma & Ba 2015) over stacked parameters: one independent Adam per network (row).
 
-    Adam is elementwise, so on stacked weights it is exactly one independent Adam per run,
-    provided each run's loss is summed (not averaged) into the population loss. The step runs
-    torch's fused Adam kernel (the one behind ``torch.optim.Adam(fused=True)``) once per block of
-    consecutive runs that share a step size: one call for a whole population at one step size.
-    Step sizes are fixed at construction; one step count serves all parameters.
+    A row is one slice of the leading axis, one network of one run (run r's heads are rows
+    r·k … r·k + k − 1). Every row has its own step size (its run's) and its own step count, which
+    starts at the row's first non-zero gradient: a head that has no valid windows yet (its loss is
+    multiplied by zero) keeps zero moments and does not move, and its first real update is Adam's
+    first step, not one with a bias correction for steps it never took. From then on it is stepped
+    every call, as a ``torch.optim.Adam`` created at that moment would be. The update is Kingma &
+    Ba's Algorithm 1 in the ordering of their Section 2,
+
+        θ ← θ − α_t · m / (√v + ε),   α_t = α · √(1 − β₂ᵗ) / (1 − β₁ᵗ),
+
+    which differs from ``torch.optim.Adam`` (ε added to √v̂) only where √v is within a few ε of
+    zero. Adam is elementwise, so on stacked weights this is exactly one Adam per network,
+    provided each run's loss is summed (not averaged) into the population loss. The moments are
+    updated by torch's fused Adam kernel (the one behind ``torch.optim.Adam(fused=True)``) in one
+    call for all rows, with the bias corrections switched off; α_t is then applied per row.
     """
 
     def __init__(self, params: Sequence[torch.Tensor], lr: float | Sequence[float], runs: int,
                  betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
         self.params = list(params)
-        lr_t = torch.as_tensor(lr, dtype=torch.float32).flatten()
+        lr_t = torch.as_tensor(lr, dtype=torch.float64).flatten()
         if lr_t.numel() == 1:
             lr_t = lr_t.expand(runs)
         if lr_t.numel() != runs:
             raise ValueError(f"parameter 'lr' has {lr_t.numel()} values: expected 1 or one per run ({runs})")
+        rows = {p.shape[0] for p in self.params}
         bad = [tuple(p.shape) for p in self.params if p.shape[0] % runs or not p.is_contiguous()]
-        if bad:  # the fused kernel works on flat memory, run by run
-            raise ValueError(f"parameter 'params': tensors of shapes {bad} are not contiguous or have no "
-                             f"leading axis of {runs} runs")
+        if bad or len(rows) > 1:  # the fused kernel works on flat memory; a row is one network
+            raise ValueError(f"parameter 'params': tensors of shapes {[tuple(p.shape) for p in self.params]} must be "
+                             f"contiguous and share one leading axis of rows, a multiple of {runs} runs")
+        self.rows = rows.pop() if rows else runs
         self.lr = lr_t.clone()
         self.runs, self.betas, self.eps, self.t = runs, betas, eps, 0
         self.m = [torch.zeros_like(p) for p in self.params]
         self.v = [torch.zeros_like(p) for p in self.params]
-        # Blocks [a, b) of consecutive runs with one step size.
-        values = self.lr.tolist()
-        edges = [0] + [r for r in range(1, runs) if values[r] != values[r - 1]] + [runs]
-        self.blocks = [(a, b, values[a]) for a, b in zip(edges[:-1], edges[1:])]
+        self._update = [torch.zeros_like(p) for p in self.params]
+        self._row_lr = self.lr.repeat_interleave(self.rows // runs)
+        self.first_step = torch.zeros(self.rows, dtype=torch.int64)  # 0: the row has had no gradient yet
 
     def zero_grad(self) -> None:
         for p in self.params:
             p.grad = None
 
-    def _rows(self, t: torch.Tensor, a: int, b: int) -> torch.Tensor:
-        """Runs a..b−1 of a stacked tensor, as a view."""
-        k = t.shape[0] // self.runs
-        return t[a * k:b * k]
+    def share_step_count(self) -> None:
+        """Before the first step: count steps from the first call for every row, one count for all
+        (the behaviour before per-row counts, kept to measure what they change)."""
+        if self.t:
+            raise RuntimeError("share_step_count() must be called before the first step")
+        self.first_step.fill_(1)
+
+    def row_steps(self) -> torch.Tensor:
+        """Each row's own step count: the steps since (and including) its first non-zero gradient."""
+        return torch.where(self.first_step > 0, self.t - self.first_step + 1, 0)
 
     @torch.no_grad()
     def step(self) -> None:
         live = [i for i, p in enumerate(self.params) if p.grad is not None]
         if not live:
             return
+        if len(live) < len(self.params):  # a row's one step count must describe every tensor of it
+            raise ValueError("parameter 'params': some have a gradient and some have none; a step needs all or none")
         self.t += 1
         grads = [self.params[i].grad.contiguous() for i in live]  # as laid out as the parameters
+        waiting = self.first_step == 0
+        if waiting.any():
+            touched = torch.zeros(self.rows, dtype=torch.bool)
+            for g in grads:
+                touched |= g.reshape(self.rows, -1).ne(0).any(1)
+            self.first_step[waiting & touched] = self.t
         b1, b2 = self.betas
-        for a, b, lr in self.blocks:
-            # The op behind torch.optim.Adam(fused=True); it reads the step count from state_steps.
-            torch._fused_adam_([self._rows(self.params[i].detach(), a, b) for i in live],
-                               [self._rows(g, a, b) for g in grads],
-                               [self._rows(self.m[i], a, b) for i in live],
-                               [self._rows(self.v[i], a, b) for i in live], [],
-                               [torch.tensor(float(self.t)) for _ in live], lr=lr, beta1=b1, beta2=b2,
-                               weight_decay=0.0, eps=self.eps, amsgrad=False, maximize=False)
+        t = self.row_steps().double()
+        alpha = torch.where(t > 0, self._row_lr * (1 - b2 ** t).sqrt() / (1 - b1 ** t), 0.0).float()
+        updates = [self._update[i].zero_() for i in live]
+        # The kernel writes −m/(√v + ε) into the zeroed buffers: step size 1, and a step count so large
+        # that its bias corrections are exactly 1.
+        torch._fused_adam_(updates, grads, [self.m[i] for i in live], [self.v[i] for i in live], [],
+                           [torch.tensor(_NO_BIAS_CORRECTION) for _ in live], lr=1.0, beta1=b1, beta2=b2,
+                           weight_decay=0.0, eps=self.eps, amsgrad=False, maximize=False)
+        for i, u in zip(live, updates):
+            p = self.params[i].detach()
+            p.addcmul_(u, alpha.view(-1, *([1] * (p.dim() - 1))))
 
     def minimise(self, loss: torch.Tensor) -> None:
         self.zero_grad()
         loss.backward()
         self.step()
+
+
+_NO_BIAS_CORRECTION = 1e12  # β^step underflows to 0 for β < 1

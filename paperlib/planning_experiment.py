@@ -328,7 +328,7 @@ SPEC = PlanningSpec(
     presets={
         "smoke": dict(seed=0, env_id="CartPole-v1", runs=2, episodes=3, horizons=[1, 2], critics=list(CRITICS),
                       rollouts=1, bootstrap="gamma_n"),
-        "quick": dict(seed=0, env_id="CartPole-v1", runs=5, episodes=100, horizons=[1, 3, 10],
+        "quick": dict(seed=0, env_id="CartPole-v1", runs=10, episodes=100, horizons=[1, 3, 10],
                       critics=list(CRITICS), rollouts=1, bootstrap="gamma_n"),
         "paper": dict(seed=0, env_id="CartPole-v1", runs=50, episodes=300, horizons=[1, 2, 3, 5, 7, 10],
                       critics=list(CRITICS), rollouts=1, bootstrap="gamma_n"),

@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import tqdm
 
+from .claims import EXACT_TOL
 from .config import APPENDIX, NotebookSpec, Param, Params, ParameterError
 from .planning import BOOTSTRAPS, bootstrap_exponent  # Algorithm 1's exponent, as 02_planning uses it
 
@@ -18,7 +19,6 @@ TERMINATION_MODELS: tuple[str, ...] = ("none", "exact", "half", "base_rate")
 FIXED_POINT_HORIZONS: tuple[int, ...] = (1, 2, 3, 5, 10)
 TERMINATION_HORIZONS: tuple[int, ...] = (1, 5)
 TERMINATION_GAMMA = APPENDIX["CartPole-v1"].gamma  # 0.9999, the paper's discount in every control domain
-EXACT_TOL = 1e-12
 # Largest prefix table (floats) the enumeration may build: n_mdps * n_states**2 * n_actions**max_horizon.
 MAX_ENUMERATION_FLOATS = 2 * 10**7
 
@@ -252,10 +252,11 @@ def state_independent_policy_gap(p: Params) -> float:
 
 
 def composition_summary(gap: pd.DataFrame) -> pd.DataFrame:
-    """Per kappa and approximation: worst TV over MDPs at each horizon, and the largest prob-sum error."""
+    """Per kappa, approximation and horizon over the MDPs: the mean TV gap, the worst start state's TV,
+    and the largest |decomposition − composition| and prob-sum error (what the claims read)."""
     return (gap.groupby(["stochasticity", "approximation", "horizon"], as_index=False)
             .agg(tv_gap=("tv_gap", "mean"), tv_gap_max=("tv_gap_max", "max"),
-                 prob_sum_error=("prob_sum_error", "max")))
+                 max_abs_diff=("max_abs_diff", "max"), prob_sum_error=("prob_sum_error", "max")))
 
 
 # --------------------------------------------------------------------------------------------
@@ -474,87 +475,11 @@ def termination_fixed_points(p: Params, gamma: float = TERMINATION_GAMMA) -> pd.
 
 
 # --------------------------------------------------------------------------------------------
-# Claims, measured; and deterministic text for the nbval-checked cells.
+# Deterministic text for the nbval-checked cells (the claims themselves: paperlib.claims).
 # --------------------------------------------------------------------------------------------
 def fmt(x: float) -> str:
     """Six significant digits: stable text for nbval."""
     return f"{x:.6g}"
-
-
-def _claims(rows: list[tuple[str, bool, str]]) -> pd.DataFrame:
-    return pd.DataFrame([(c, bool(h), e) for c, h, e in rows], columns=["claim", "held", "evidence"])
-
-
-def composition_claims(gap: pd.DataFrame) -> pd.DataFrame:
-    """Section 3's claims on finite MDPs, measured on the composition-gap table."""
-    det = gap[gap.stochasticity == 0]
-    sto = gap[(gap.stochasticity > 0) & gap.approximation.isin(["mean", "mode"])]
-    per_kappa = sto.groupby("stochasticity").tv_gap.max()
-    exact = gap[gap.approximation == "exact"]
-    return _claims([
-        ("deterministic MDPs: multi-step decomposition = composition (max |diff| < 1e-12)",
-         len(det) > 0 and det.max_abs_diff.max() < EXACT_TOL,
-         f"max |diff| = {det.max_abs_diff.max():.3g}" if len(det) else "no kappa = 0 in this run"),
-        ("Pr(a_0..a_n-1 | s, pi) sums to 1 over action sequences (every MDP, kappa, approximation)",
-         gap.prob_sum_error.max() < EXACT_TOL, f"max |sum - 1| = {gap.prob_sum_error.max():.3g}"),
-        ("stochastic MDPs: the deterministic-model decomposition has a gap (TV > 1e-6) at every kappa > 0",
-         len(per_kappa) > 0 and (per_kappa > 1e-6).all(),
-         "; ".join(f"kappa={k:g}: max mean TV {v:.3g}" for k, v in per_kappa.items()) or "no kappa > 0 in this run"),
-        ("the sum over action sequences is exact when the joint Pr(seq, s_i | s) is kept",
-         exact.max_abs_diff.max() < EXACT_TOL, f"max |diff| = {exact.max_abs_diff.max():.3g}"),
-    ])
-
-
-def compounding_claims(compounding: pd.DataFrame) -> pd.DataFrame:
-    """The compounding-error claims, measured on the compounding-error table."""
-    within = compounding.error_max <= compounding.bound * (1 + 1e-12) + 1e-15
-    last = compounding[compounding.horizon == compounding.horizon.max()].pivot(
-        index="system", columns="model", values="error")
-    ks = compounding.groupby("system").lipschitz.first()
-    return _claims([
-        ("composed one-step error <= epsilon * sum_{i<n} K^i at every horizon and start state",
-         within.all(), "; ".join(f"{s}: K = {k:.4g}" for s, k in ks.items())),
-        ("composed one-step error exceeds the direct models' error epsilon at the largest horizon",
-         (last.one_step > last.multi_step).all(),
-         "; ".join(f"{s}: mean {r.one_step:.3g} vs {r.multi_step:.3g}" for s, r in last.iterrows())),
-    ])
-
-
-def bootstrap_claims(fixed: pd.DataFrame) -> pd.DataFrame:
-    """Algorithm 1's bootstrap exponent: which form has Q^pi as its fixed point."""
-    gn = fixed[fixed.bootstrap == "gamma_n"]
-    paper = fixed[(fixed.bootstrap == "paper") & (fixed.horizon >= 2)]
-    return _claims([
-        ("gamma^n bootstrap: the fixed point is Q^pi (max |diff| < 1e-12)",
-         gn.max_abs_gap.max() < EXACT_TOL, f"max |diff| = {gn.max_abs_gap.max():.3g}"),
-        ("paper's gamma^(n-1) bootstrap: the fixed point is not Q^pi for n >= 2 (|diff| > 1e-6)",
-         (paper.max_abs_gap > 1e-6).all(), f"min |diff| = {paper.max_abs_gap.min():.3g}"),
-    ])
-
-
-def termination_claims(termination: pd.DataFrame) -> pd.DataFrame:
-    """Termination in model rollouts: ignoring it gives 1/(1-gamma); weighting by survival gives Q^pi."""
-    none = termination[termination.termination_model == "none"]
-    ex = termination[termination.termination_model == "exact"]
-    g = none.gamma.iloc[0]
-    return _claims([
-        ("rollouts without termination: the fixed point is 1/(1-gamma) for every (s, a)",
-         (np.abs(none.q_mean * (1 - g) - 1) < 1e-8).all(), f"mean Q = {none.q_mean.iloc[0]:.6g}"),
-        ("bootstrap weighted by (1 - p_terminate): the fixed point is Q^pi (rel. error < 1e-9)",
-         (ex.max_rel_error < 1e-9).all(), f"max rel. error = {ex.max_rel_error.max():.3g}"),
-    ])
-
-
-def claims(gap: pd.DataFrame, compounding: pd.DataFrame, fixed: pd.DataFrame,
-           termination: pd.DataFrame) -> pd.DataFrame:
-    """Every derivation's claim, whether the numbers bear it out here, and the evidence."""
-    return pd.concat([composition_claims(gap), compounding_claims(compounding), bootstrap_claims(fixed),
-                      termination_claims(termination)], ignore_index=True)
-
-
-def format_claims(table: pd.DataFrame) -> str:
-    """'held  claim' lines, without the (size-dependent) evidence: stable text for nbval."""
-    return "\n".join(f"{'held' if h else 'FAILED':<7}{c}" for c, h in zip(table.claim, table.held))
 
 
 def format_lipschitz(compounding: pd.DataFrame) -> str:

@@ -375,7 +375,8 @@ def evaluate(nets: Mapping[str, FrameNet], data: FrameDataset, starts: torch.Ten
         for kind, pred in predictions(nets, frames, actions).items():
             mse = ((pred - truth) ** 2).flatten(2).mean(-1).cpu().numpy()  # (B, n)
             for l in range(n):
-                rows.append(pd.DataFrame({"model": kind, "start": chunk.numpy(), "horizon": l + 1,
+                rows.append(pd.DataFrame({"model": kind, "start": chunk.numpy(),
+                                          "episode": data.episode[chunk].numpy(), "horizon": l + 1,
                                           "mse": mse[:, l]}))
     return pd.concat(rows, ignore_index=True)
 
@@ -389,42 +390,10 @@ def summarise(samples: pd.DataFrame) -> pd.DataFrame:
                            ignore_index=True)
 
 
-def claims(samples: pd.DataFrame, short: int = 3) -> pd.DataFrame:
-    """The paper's Breakout claims, each measured on the held-out samples, with held True/False.
-
-    "Long" horizons are the upper half 1 + n//2..n; differences between the models are paired
-    (same start states) and a claim about a difference needs it beyond two standard errors.
-    """
-    s = summarise(samples).set_index(["model", "horizon"])["mse"]
-    n = int(samples["horizon"].max())
-    short = min(short, n)
-    long_h = list(range(1 + n // 2, n + 1)) if n > 1 else [1]
-    wide = samples.pivot_table(index=["start", "horizon"], columns="model", values="mse")
-    diff = (wide["one_step"] - wide["multi_step"]).groupby("horizon")
-    gap, gap_se = diff.mean(), diff.sem().fillna(0.0)
-    one, multi, copy = (s[m] for m in ("one_step", "multi_step", REFERENCE))
-    grow_one, grow_multi = one[n] - one[1], multi[n] - multi[1]
-    rows = [
-        ("one-step model accurate for the first few steps",
-         f"one-step mse < copy-last mse at h = 1..{short}",
-         "; ".join(f"h={h}: {one[h]:.3g} vs {copy[h]:.3g}" for h in range(1, short + 1)),
-         all(one[h] < copy[h] for h in range(1, short + 1))),
-        ("one-step model then degrades",
-         f"one-step mse at h={n} > 2 x mse at h=1, and its ratio to copy-last rises from h=1 to h={n}",
-         f"{one[n]:.3g} vs 2 x {one[1]:.3g}; ratio {one[1] / copy[1]:.3g} -> {one[n] / copy[n]:.3g}",
-         bool(n > 1 and one[n] > 2 * one[1] and one[n] / copy[n] > one[1] / copy[1])),
-        ("multi-step error lower at long horizons",
-         f"multi-step < one-step at every h in {long_h[0]}..{n} (paired, > 2 s.e.)",
-         "; ".join(f"h={h}: one-step minus multi-step {gap[h]:+.3g} ± {gap_se[h]:.2g}" for h in long_h),
-         all(gap[h] > 2 * gap_se[h] for h in long_h)),
-        ("multi-step error grows only slowly",
-         f"multi-step increase h=1->{n} < one-step increase",
-         f"{grow_multi:+.3g} vs {grow_one:+.3g}", bool(n > 1 and grow_multi < grow_one)),
-        ("(implied by Fig. 5) one-step model as accurate as the multi-step at h=1",
-         "one-step mse <= multi-step mse at h=1, or within 2 s.e. (paired)",
-         f"one-step minus multi-step {gap[1]:+.3g} ± {gap_se[1]:.2g}", bool(gap[1] <= 2 * gap_se[1])),
-    ]
-    return pd.DataFrame(rows, columns=["claim", "test", "measured", "held"])
+def episode_errors(samples: pd.DataFrame) -> pd.DataFrame:
+    """Per held-out episode, model and horizon: the mean error over the episode's start states. Start
+    states of one episode share its frames, so the claims resample episodes, not start states."""
+    return samples.groupby(["episode", "model", "horizon"], as_index=False)["mse"].mean()
 
 
 def training_summary(results: Mapping[str, TrainResult]) -> str:
@@ -441,15 +410,6 @@ def training_summary(results: Mapping[str, TrainResult]) -> str:
         verdict = ("has barely left its starting plateau" if drop < 0.10 else "learned well past its start")
         lines.append(f"{kind}: training MSE {first:.3g} (first 10% of updates) -> {last:.3g} (last 5%), "
                      f"a {100 * drop:.0f}% fall: it {verdict}.")
-    return "\n".join(lines)
-
-
-def claims_sentence(table: pd.DataFrame, preset: str) -> str:
-    """One plain sentence per claim, generated from the claims table."""
-    lines = []
-    for row in table.itertuples():
-        verdict = "holds" if row.held else "does NOT hold"
-        lines.append(f"At the {preset!r} preset the claim '{row.claim}' {verdict} ({row.test}: {row.measured}).")
     return "\n".join(lines)
 
 

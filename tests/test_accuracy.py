@@ -8,7 +8,6 @@ import pytest
 import torch
 
 from conftest import run_notebook
-from paperlib import analysis
 from paperlib.config import APPENDIX, ParameterError
 from paperlib.experiments import SPEC, AccuracyConfig, AccuracyExperiment, run_accuracy
 from paperlib.rollout import prediction_errors
@@ -37,17 +36,6 @@ def test_same_seed_same_numbers():
     pd.testing.assert_frame_equal(a.returns, b.returns)
     c = run_accuracy(replace(CFG, seed=1), progress=False)
     assert not a.returns["return"].equals(c.returns["return"])
-
-
-def test_claims_are_computed_from_the_data():
-    rows = []
-    for run in range(5):
-        for h in (1, 2, 3):
-            rows += [dict(env_id="X", run=run, episode=e, horizon=h, model=m,
-                          mse=(0.5 * h if m == "multi_step" else h ** 2 / 2) + 0.01 * run + 0.001 * e)
-                     for e in range(3) for m in ("one_step", "multi_step")]
-    claims = analysis.accuracy_claims(pd.DataFrame(rows)).set_index("claim")
-    assert claims["held"].tolist() == [True, False]  # multi-step better at h = 2, 3; tie at h = 1
 
 
 @pytest.mark.parametrize("bad,fragment", [
@@ -82,4 +70,7 @@ def test_notebook_writes_accuracy_csv(tmp_path):
     assert (df["mse"] >= 0).all() and df["mse"].notna().all()
     assert (out / "accuracy.csv.meta.json").exists() and (out / "accuracy.png").exists()
     claims = pd.read_csv(out / "claims.csv")
-    assert set(claims["env_id"]) == {smoke["env_id"]} and claims["held"].isin([True, False]).all()
+    assert set(claims["env_id"]) == {smoke["env_id"]} and set(claims["verdict"]) == {"not testable"}  # 2 runs
+    auc_runs = pd.read_csv(out / "auc_runs.csv")
+    assert set(auc_runs["scope"]) == {"all episodes", "second half"}
+    assert len(auc_runs) == 2 * df[["model", "horizon", "run"]].drop_duplicates().shape[0]

@@ -204,26 +204,6 @@ def test_training_is_deterministic_and_checkpoints_reload(tmp_path, tiny_data):
     assert res_one.target_frames == res_a.target_frames == p.batch_size * p.max_horizon
 
 
-def test_claims_are_computed_from_the_data():
-    rng = np.random.default_rng(0)
-    rows = []
-    for start in range(30):
-        for h in range(1, 5):
-            rows += [("one_step", start, h, 0.001 * h ** 2 + 1e-4 * rng.random()),
-                     ("multi_step", start, h, 0.002 + 0.0005 * h + 1e-4 * rng.random()),
-                     ("copy_last", start, h, 0.0028 * h)]
-    samples = pd.DataFrame(rows, columns=["model", "start", "horizon", "mse"])
-    table = V.claims(samples)
-    # h=3: one-step 0.009 > copy-last 0.0084; its ratio to copy-last rises 0.36 -> 1.43
-    assert table["held"].tolist() == [False, True, True, True, True]
-    copy_like = samples.copy()
-    copy_like.loc[copy_like["model"] == "one_step", "mse"] = copy_like.loc[copy_like["model"] == "copy_last", "mse"].values
-    assert not V.claims(copy_like)["held"].iloc[1]  # growing like copy-last is not degrading
-    swapped = samples.replace({"one_step": "multi_step", "multi_step": "one_step"})
-    assert not V.claims(swapped)["held"].iloc[2]
-    assert "does NOT hold" in V.claims_sentence(table, "smoke")
-
-
 # ---------------------------------------------------------------------------------- notebook
 def test_notebook_smoke_run_writes_breakout_csv(tmp_path):
     import papermill

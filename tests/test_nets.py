@@ -70,10 +70,42 @@ def test_stacked_adam_is_one_torch_adam_per_run_with_its_own_step_size():
             so.zero_grad()
             ((sw * gw[rows]).sum() + (sb * gb[rows]).sum()).backward()
             so.step()
-    for r, (sw, sb) in enumerate(solo):
+    for r, (sw, sb) in enumerate(solo):  # float32 rounding: α_t is applied after the kernel, not in it
         rows = slice(r * heads, (r + 1) * heads)
-        torch.testing.assert_close(w[rows], sw, rtol=1e-6, atol=1e-7)
-        torch.testing.assert_close(b[rows], sb, rtol=1e-6, atol=1e-7)
+        torch.testing.assert_close(w[rows], sw, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(b[rows], sb, rtol=1e-5, atol=1e-6)
+
+
+def test_a_row_without_gradient_waits_and_then_starts_as_a_fresh_adam():
+    """Head 1 of each run has no loss for the first 5 steps (no valid windows yet, say): it must not
+    move, and then follow a torch Adam created at its first gradient, with Adam's first step of size lr
+    (a shared step count would make that first step about 3 lr)."""
+    runs, heads, lr = 2, 2, 1e-2
+    w = torch.randn(runs * heads, 3, 4, requires_grad=True)
+    start = w.detach().clone()
+    opt = StackedAdam([w], lr, runs)
+    late = [r * heads + 1 for r in range(runs)]
+    fresh = w.detach()[late].clone().requires_grad_()
+    fresh_opt = torch.optim.Adam([fresh], lr=lr)
+    g = torch.Generator().manual_seed(1)
+    for step in range(12):
+        grad = torch.randn(w.shape, generator=g)
+        if step < 5:
+            grad[late] = 0.0
+        opt.zero_grad()
+        (w * grad).sum().backward()
+        opt.step()
+        if step < 5:
+            torch.testing.assert_close(w.detach()[late], start[late], rtol=0, atol=0)
+        else:
+            fresh_opt.zero_grad()
+            (fresh * grad[late]).sum().backward()
+            fresh_opt.step()
+            if step == 5:
+                moved = (w.detach()[late] - start[late]).abs()
+                torch.testing.assert_close(moved, torch.full_like(moved, lr), rtol=1e-4, atol=0)
+    torch.testing.assert_close(w.detach()[late], fresh.detach(), rtol=1e-6, atol=1e-7)
+    assert opt.row_steps().tolist() == [12, 7, 12, 7]
 
 
 def test_stacked_adam_rejects_a_step_size_per_run_of_the_wrong_length():
@@ -87,3 +119,17 @@ def test_stacked_adam_step_without_gradients_changes_nothing():
     opt = StackedAdam([w], 1e-3, 2)
     opt.step()
     assert torch.equal(w, torch.ones(2, 1, 3)) and opt.t == 0
+
+
+def test_a_shared_step_count_is_the_old_behaviour_and_only_before_the_first_step():
+    w = torch.ones(4, 1, 2, requires_grad=True)
+    opt = StackedAdam([w], 1e-2, 2)
+    opt.share_step_count()
+    grad = torch.ones(4, 1, 2)
+    grad[1] = 0.0
+    opt.zero_grad()
+    (w * grad).sum().backward()
+    opt.step()
+    assert opt.row_steps().tolist() == [1, 1, 1, 1]  # row 1 counted a step it had no gradient for
+    with pytest.raises(RuntimeError, match="before the first step"):
+        opt.share_step_count()

@@ -36,12 +36,26 @@ def test_cli_list_and_bad_only(capsys):
     assert "'--only'" in capsys.readouterr().err
 
 
-def test_cli_reproduce_runs_a_notebook(tmp_path):
-    assert main(["reproduce", "--preset", "smoke", "--only", "00_theory", "--output-dir", str(tmp_path),
-                 "--quiet"]) == 0
-    out = tmp_path / "smoke" / "00_theory"
+def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(tmp_path):
+    import pandas as pd
+
+    assert main(["reproduce", "--preset", "smoke", "--only", "00_theory", "03_breakout", "04_report",
+                 "--output-dir", str(tmp_path), "--quiet", "--workers", "2"]) == 0
+    base = tmp_path / "smoke"
+    out = base / "00_theory"
     assert (out / "00_theory.ipynb").exists()
     assert not list(out.glob(".*running*")) and list(out.glob("*.png")) and list(out.glob("*.csv"))
+    times = pd.read_csv(base / "timings.csv")
+    assert times.set_index("notebook")["workers"].to_dict() == {"00_theory": 2, "03_breakout": 2, "04_report": 1}
+    claims = pd.read_csv(base / "claims.csv")
+    assert claims.loc[claims.notebook == "00_theory", "holds"].all()
+    assert set(claims.loc[claims.notebook.isin(["01_accuracy", "02_planning"]), "verdict"]) == {"missing"}
+    assert "theory.gamma_n_fixed_point" in (base / "REPORT.md").read_text()
+    # A rerun of one notebook replaces its own timing and keeps the others'.
+    assert main(["reproduce", "--preset", "smoke", "--only", "00_theory", "--output-dir", str(tmp_path),
+                 "--quiet"]) == 0
+    again = pd.read_csv(base / "timings.csv")
+    assert len(again) == 3 and again.set_index("notebook").loc["00_theory", "workers"] == 1
 
 
 def test_cli_tuning_with_other_settings_never_overwrites_the_committed_sweep(tmp_path, monkeypatch, capsys):

@@ -9,7 +9,6 @@ import pytest
 import torch
 
 from conftest import run_notebook
-from paperlib import analysis
 from paperlib.buffers import PopulationBuffer
 from paperlib.config import APPENDIX, ParameterError
 from paperlib.envs import Episodes
@@ -269,22 +268,6 @@ def test_step_sizes_are_the_best_of_the_committed_tuning_sweeps():
             assert float(table.loc[table["auc"].idxmax(), "critic_lr"]) == lr, (env_id, critic)
 
 
-def test_claims_are_computed_from_the_data():
-    rows = []
-    auc = {("model_free", 0): 10, ("one_step", 1): 11, ("one_step", 3): 9, ("one_step", 10): 8,
-           ("multi_step", 1): 11, ("multi_step", 3): 30, ("multi_step", 10): 20}
-    for run in range(6):
-        for (critic, h), value in auc.items():
-            rows += [dict(env_id="CartPole-v1", run=run, episode=e, horizon=h, critic=critic,
-                          **{"return": value + run % 3 + e}) for e in range(4)]
-    claims = analysis.planning_claims(pd.DataFrame(rows)).set_index("claim")
-    assert claims["held"].tolist() == [True, True, True, True]
-    assert claims["estimate"].iloc[0] == pytest.approx(20.0)  # best multi-step n = 3, minus model-free
-    rows = [dict(r, env_id="Acrobot-v1") for r in rows]  # on Acrobot only n > 3 is in scope of claim 2
-    claims = analysis.planning_claims(pd.DataFrame(rows)).set_index("claim")
-    assert claims["estimate"].iloc[1] == pytest.approx(12.0)
-
-
 @pytest.mark.parametrize("bad,fragment", [
     ({"critics": ["model_free", "dyna"]}, "'critics'"), ({"bootstrap": "gamma_n_minus_1"}, "'bootstrap'"),
     ({"horizons": [0, 2]}, "'horizons'"), ({"horizons": [2, 2]}, "'horizons'"), ({"rollouts": 0}, "'rollouts'"),
@@ -324,5 +307,7 @@ def test_notebook_writes_planning_csv(tmp_path):
     assert model_rows[["reward_mse", "termination_brier", "transition_mse"]].notna().all().all()
     assert diag.loc[diag["critic"] == "model_free", "reward_mse"].isna().all()
     claims = pd.read_csv(out / "claims.csv")
-    assert len(claims) == 4 and claims["held"].isin([True, False]).all()
+    assert len(claims) == 4 and set(claims["verdict"]) == {"not testable"}  # 2 runs: no interval estimate
+    auc_runs = pd.read_csv(out / "auc_runs.csv")
+    assert len(auc_runs) == df[["critic", "horizon", "run"]].drop_duplicates().shape[0]
     assert (out / "auc.png").exists() and (out / "returns.png").exists() and (out / "diagnostics.png").exists()

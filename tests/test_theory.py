@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from paperlib import theory
+from paperlib import claims, theory
 from paperlib.config import ParameterError
 
 SMOKE = {"preset": "smoke"}
@@ -64,7 +64,9 @@ def test_composition_gap_table_and_claims():
     assert {"mdp", "horizon", "stochasticity", "tv_gap"} <= set(gap.columns)
     assert len(gap) == 4 * 6 * 3 * len(theory.APPROXIMATIONS)
     assert gap[gap.stochasticity == 0].tv_gap_max.max() < 1e-12
-    assert theory.composition_claims(gap).held.all()
+    table = claims.evaluate("00_theory", {"composition_summary": theory.composition_summary(gap)},
+                            available_only=True)
+    assert len(table) == 4 and table.holds.all()
 
 
 # ---- Compounding error -------------------------------------------------------------------------
@@ -90,7 +92,7 @@ def test_one_step_error_within_bound_and_direct_models_at_epsilon():
     one = comp[comp.model == "one_step"]
     np.testing.assert_allclose(one[one.horizon == 1].error, 0.02, atol=1e-12)
     assert (one[one.horizon == p.rollout_horizon].error > 0.02 * 3).all()  # it compounds
-    assert theory.compounding_claims(comp).held.all()
+    assert claims.evaluate("00_theory", {"compounding_error": comp}, available_only=True).holds.all()
 
 
 def test_bound_is_violated_by_a_model_that_breaks_its_assumption():
@@ -113,7 +115,8 @@ def test_gamma_n_fixed_point_is_q_pi_and_paper_form_is_not():
     assert theory.n_step_fixed_point(P, r, 0.9, 1, theory.bootstrap_exponent(1, "paper")) is None
     with pytest.raises(ValueError, match="bootstrap"):
         theory.bootstrap_exponent(3, "gamma_n_minus_1")
-    assert theory.bootstrap_claims(theory.bootstrap_fixed_points(smoke())).held.all()
+    fixed = theory.bootstrap_fixed_points(smoke())
+    assert claims.evaluate("00_theory", {"bootstrap_fixed_points": fixed}, available_only=True).holds.all()
 
 
 # ---- Termination --------------------------------------------------------------------------------
@@ -139,7 +142,7 @@ def test_termination_weighted_bootstrap_recovers_q_pi():
     assert (exact.max_rel_error < 1e-9).all()
     half = table[table.termination_model == "half"]
     assert (half.q_mean > 1.5 * half.q_pi_mean).all()  # under-predicted termination inflates targets
-    assert theory.termination_claims(table).held.all()
+    assert claims.evaluate("00_theory", {"termination": table}, available_only=True).holds.all()
 
 
 # ---- Determinism and parameters -------------------------------------------------------------------
@@ -187,7 +190,7 @@ def test_notebook_runs_under_papermill_at_smoke(tmp_path):
     assert gap[(gap.stochasticity > 0) & (gap.approximation == "mode")].tv_gap.max() > 1e-3
     comp = pd.read_csv(tmp_path / "compounding_error.csv")
     assert (comp.error_max <= comp.bound * (1 + 1e-12)).all()
-    assert pd.read_csv(tmp_path / "claims.csv").held.all()
+    assert pd.read_csv(tmp_path / "claims.csv").holds.all()
     meta = json.loads((tmp_path / "composition_gap.csv.meta.json").read_text())
     assert meta["params"]["n_mdps"] == 2 and meta["params"]["preset"] == "smoke"
     for name in ("composition_gap", "compounding_error"):

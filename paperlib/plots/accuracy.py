@@ -5,7 +5,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from ..analysis import auc_summary, learning_curve
+from ..analysis import auc_summary, learning_curve, log_ratio_by_stage
 from . import MODEL_COLOURS, MODEL_LABELS, style
 
 
@@ -34,7 +34,7 @@ def accuracy_figure(errors: pd.DataFrame, env_id: str, smooth: int | None = None
             if (model, h) in mean.index:
                 curve = mean.loc[(model, h)]
                 ax.plot(curve.index, _smooth(curve, smooth), color=c, label=f"h = {h}")
-        ax.set(yscale="log", xlabel="episode", ylabel="squared error (mean over runs)",
+        ax.set(yscale="log", xlabel="episode", ylabel=f"squared error (mean over {data['run'].nunique()} runs)",
                title=f"{env_id}: {MODEL_LABELS[model]}", ylim=(None, top * 2))
         ax.legend(fontsize=8, ncol=2)
     auc = auc_summary(data)
@@ -42,25 +42,41 @@ def accuracy_figure(errors: pd.DataFrame, env_id: str, smooth: int | None = None
     for model in ("one_step", "multi_step"):
         s = auc[auc["model"] == model].sort_values("horizon")
         ax.plot(s["horizon"], s["mean"], color=MODEL_COLOURS[model], label=MODEL_LABELS[model], marker=".")
-        ax.fill_between(s["horizon"], s["mean"] - s["ci95"], s["mean"] + s["ci95"],
-                        color=MODEL_COLOURS[model], alpha=0.2)
+        ax.fill_between(s["horizon"], s["low"], s["high"], color=MODEL_COLOURS[model], alpha=0.2)
     ax.set(yscale="log", xlabel="prediction horizon h", ylabel="area under the curve",
-           title=f"AUC ± 95% CI over {int(auc['runs'].max())} runs")
+           title=f"AUC, 95% bootstrap CI, {int(auc['runs'].max())} runs")
     ax.legend()
     fig.tight_layout()
     return fig
 
 
-def learning_curve_figure(returns: pd.DataFrame, smooth: int = 5) -> plt.Figure:
-    """Mean episode return of the actor-critic over runs, with a 95% CI band."""
+def learning_curve_figure(returns: pd.DataFrame) -> plt.Figure:
+    """The actor-critic's return: interquartile mean over runs per block of episodes, 95% bootstrap band."""
     style()
     curve = learning_curve(returns)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for env_id, c in curve.groupby("env_id"):
-        m = _smooth(c["mean"], smooth)
-        ax.plot(c["episode"], m, label=env_id)
-        ax.fill_between(c["episode"], m - c["ci95"], m + c["ci95"], alpha=0.2)
-    ax.set(xlabel="episode", ylabel="return", title="all-actions actor-critic (MAC)")
+        ax.plot(c["episode"], c["iqm"], label=f"{env_id} ({int(c['runs'].max())} runs)")
+        ax.fill_between(c["episode"], c["low"], c["high"], alpha=0.2)
+    ax.set(xlabel="episode", ylabel="return (IQM over runs)", title="all-actions actor-critic (MAC)")
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def stage_figure(errors: pd.DataFrame) -> plt.Figure:
+    """The long-horizon comparison through training: per block of episodes, the mean over h > H/2 of
+    log(one-step / multi-step error), mean over runs with a 95% bootstrap band; above zero the
+    multi-step model is more accurate."""
+    style()
+    stage = log_ratio_by_stage(errors)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for env_id, s in stage.groupby("env_id"):
+        ax.plot(s["block_start"], s["mean"], marker=".", label=f"{env_id} ({int(s['runs'].max())} runs)")
+        ax.fill_between(s["block_start"], s["low"], s["high"], alpha=0.2)
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set(xlabel="first episode of the block", ylabel="log(one-step / multi-step error)",
+           title="long horizons (h > H/2), by stage of training")
     ax.legend()
     fig.tight_layout()
     return fig
@@ -75,9 +91,9 @@ def target_comparison_figure(by_target: dict[str, pd.DataFrame]) -> plt.Figure:
         for model in ("one_step", "multi_step"):
             s = auc[auc["model"] == model].sort_values("horizon")
             ax.plot(s["horizon"], s["mean"], color=MODEL_COLOURS[model], label=MODEL_LABELS[model])
-            ax.fill_between(s["horizon"], s["mean"] - s["ci95"], s["mean"] + s["ci95"],
-                            color=MODEL_COLOURS[model], alpha=0.2)
-        ax.set(yscale="log", xlabel="prediction horizon h", title=f"target = {target}")
+            ax.fill_between(s["horizon"], s["low"], s["high"], color=MODEL_COLOURS[model], alpha=0.2)
+        ax.set(yscale="log", xlabel="prediction horizon h",
+               title=f"target = {target}, {int(auc['runs'].max())} runs")
         ax.legend()
     np.atleast_1d(axes)[0].set_ylabel("area under the curve")
     fig.tight_layout()

@@ -5,7 +5,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from ..analysis import mean_ci, planning_auc_summary
+from ..analysis import curve, planning_auc_summary
 from . import style
 
 CRITIC_COLOURS = {"model_free": "#000000", "model_free_nstep": "#999999", "one_step": "#d55e00",
@@ -14,10 +14,13 @@ CRITIC_LABELS = {"model_free": "model-free TD(0)", "model_free_nstep": "model-fr
                  "one_step": "one-step model", "multi_step": "multi-step model"}
 
 
-def _curve(df: pd.DataFrame, column: str, smooth: int) -> pd.DataFrame:
-    """Mean over runs per episode with a 95% CI, then a centred rolling mean over ``smooth`` episodes."""
-    c = df.groupby("episode")[column].apply(mean_ci).unstack()
-    return c[["mean", "ci95"]].rolling(smooth, min_periods=1, center=True).mean()
+def _mean_curve(df: pd.DataFrame, column: str, smooth: int) -> pd.Series:
+    """Mean over runs per episode, then a centred rolling mean over ``smooth`` episodes."""
+    return df.groupby("episode")[column].mean().rolling(smooth, min_periods=1, center=True).mean()
+
+
+def _runs(df: pd.DataFrame) -> int:
+    return int(df["run"].nunique())
 
 
 def _at_best(data: pd.DataFrame, env_id: str, best: dict[tuple[str, str], int]):
@@ -28,37 +31,62 @@ def _at_best(data: pd.DataFrame, env_id: str, best: dict[tuple[str, str], int]):
             yield critic, h, data[(data["critic"] == critic) & (data["horizon"] == h)]
 
 
+def _panels(frame: pd.DataFrame, width: float, height: float):
+    """A figure with one panel per env_id of ``frame``: (figure, [(axes, env_id), ...])."""
+    env_ids = sorted(frame["env_id"].unique())
+    fig, axes = plt.subplots(1, len(env_ids), figsize=(width * len(env_ids), height), squeeze=False)
+    return fig, list(zip(axes[0], env_ids))
+
+
+def _band(ax, x, mid, low, high, critic: str, label: str, alpha: float = 0.15) -> None:
+    ax.plot(x, mid, color=CRITIC_COLOURS[critic], label=label)
+    ax.fill_between(x, low, high, color=CRITIC_COLOURS[critic], alpha=alpha)
+
+
 def _label(critic: str, horizon: int) -> str:
     return CRITIC_LABELS[critic] + ("" if critic == "model_free" else f", n = {horizon}")
 
 
-def returns_figure(returns: pd.DataFrame, best: dict[tuple[str, str], int], smooth: int | None = None) -> plt.Figure:
-    """Fig. 4, left: return against episode for each critic at its best horizon (mean over runs, 95% CI)."""
+def returns_figure(returns: pd.DataFrame, best: dict[tuple[str, str], int], points: int = 25) -> plt.Figure:
+    """Fig. 4, left: return against episode for each critic at its best horizon: the interquartile mean
+    over runs of each block of episodes, with a 95% bootstrap band over runs."""
     style()
-    env_ids = sorted(returns["env_id"].unique())
-    fig, axes = plt.subplots(1, len(env_ids), figsize=(6.5 * len(env_ids), 4), squeeze=False)
-    for ax, env_id in zip(axes[0], env_ids):
+    fig, panels = _panels(returns, 6.5, 4)
+    for ax, env_id in panels:
         data = returns[returns["env_id"] == env_id]
-        k = smooth or max(1, data["episode"].nunique() // 20)
         for critic, h, sel in _at_best(data, env_id, best):
-            c = _curve(sel, "return", k)
-            ax.plot(c.index, c["mean"], color=CRITIC_COLOURS[critic], label=_label(critic, h))
-            ax.fill_between(c.index, c["mean"] - c["ci95"], c["mean"] + c["ci95"], color=CRITIC_COLOURS[critic],
-                            alpha=0.15)
-        ax.set(xlabel="episode", ylabel="return", title=f"{env_id}: each critic at its best horizon")
+            c = curve(sel, "return", points=points)
+            _band(ax, c["episode"], c["iqm"], c["low"], c["high"], critic, _label(critic, h))
+        ax.set(xlabel="episode", ylabel="return (IQM over runs)",
+               title=f"{env_id}: each critic at its best horizon, {_runs(data)} runs")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def profiles_figure(profiles: pd.DataFrame) -> plt.Figure:
+    """Performance profiles: the fraction of runs whose return AUC exceeds τ, per critic at its best
+    horizon, with a 95% bootstrap band over runs (Agarwal et al. 2021)."""
+    style()
+    fig, panels = _panels(profiles, 5.5, 3.8)
+    for ax, env_id in panels:
+        p = profiles[profiles["env_id"] == env_id]
+        for (critic, h), c in p.groupby(["critic", "horizon"], sort=False):
+            _band(ax, c["tau"], c["fraction"], c["low"], c["high"], critic, _label(critic, h), alpha=0.12)
+        ax.set(xlabel="return AUC τ", ylabel="fraction of runs with AUC > τ",
+               title=f"{env_id}: performance profile, {int(p['runs'].max())} runs")
         ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
 
 
 def auc_figure(returns: pd.DataFrame) -> plt.Figure:
-    """Fig. 4, right: return AUC against horizon for each critic (95% CI over runs); model-free TD(0)
+    """Fig. 4, right: return AUC against horizon for each critic (95% bootstrap CI over runs); model-free TD(0)
     has no horizon and is the horizontal reference line."""
     style()
     summary = planning_auc_summary(returns)
-    env_ids = sorted(summary["env_id"].unique())
-    fig, axes = plt.subplots(1, len(env_ids), figsize=(5.5 * len(env_ids), 4), squeeze=False)
-    for ax, env_id in zip(axes[0], env_ids):
+    fig, panels = _panels(summary, 5.5, 4)
+    for ax, env_id in panels:
         s = summary[summary["env_id"] == env_id]
         horizons = sorted(h for h in s["horizon"].unique() if h > 0)
         for critic in CRITIC_COLOURS:
@@ -67,14 +95,16 @@ def auc_figure(returns: pd.DataFrame) -> plt.Figure:
                 continue
             colour = CRITIC_COLOURS[critic]
             if critic == "model_free":
-                m, ci = float(c["mean"].iloc[0]), float(c["ci95"].iloc[0])
+                m, low, high = (float(c[k].iloc[0]) for k in ("mean", "low", "high"))
                 ax.axhline(m, color=colour, ls="--", label=CRITIC_LABELS[critic])
-                if horizons and np.isfinite(ci):
-                    ax.axhspan(m - ci, m + ci, color=colour, alpha=0.08)
+                if horizons and np.isfinite(low):
+                    ax.axhspan(low, high, color=colour, alpha=0.08)
                 continue
-            ax.errorbar(c["horizon"], c["mean"], yerr=c["ci95"], color=colour, marker="o", capsize=3,
+            yerr = np.clip(np.vstack([c["mean"] - c["low"], c["high"] - c["mean"]]), 0, None)
+            ax.errorbar(c["horizon"], c["mean"], yerr=yerr, color=colour, marker="o", capsize=3,
                         label=CRITIC_LABELS[critic])
-        ax.set(xlabel="horizon n", ylabel="return AUC (mean over episodes)", title=f"{env_id}: AUC ± 95% CI")
+        ax.set(xlabel="horizon n", ylabel="return AUC (mean over episodes)",
+               title=f"{env_id}: AUC, 95% bootstrap CI, {int(s['runs'].max())} runs")
         if horizons:
             ax.set_xticks(horizons)
         ax.legend(fontsize=8)
@@ -100,13 +130,14 @@ def diagnostics_figure(diagnostics: pd.DataFrame, best: dict[tuple[str, str], in
         for critic, h, sel in _at_best(d, env_id, best):
             colour, label = CRITIC_COLOURS[critic], _label(critic, h)
             for ax, col, ls in ((row[0], "value_mean", "-"), (row[0], "return_mean", "--")):
-                c = _curve(sel, col, k)
-                ax.plot(c.index, c["mean"], color=colour, ls=ls, label=label if ls == "-" else None)
+                c = _mean_curve(sel, col, k)
+                ax.plot(c.index, c, color=colour, ls=ls, label=label if ls == "-" else None)
             for ax, (col, _, _) in zip(row[1:], panels):
                 if col in sel and sel[col].notna().any():
-                    c = _curve(sel.dropna(subset=[col]), col, k)
-                    ax.plot(c.index, c["mean"], color=colour, label=label)
-        row[0].set(xlabel="episode", ylabel=env_id, title="critic Q (solid), true return (dashed)")
+                    c = _mean_curve(sel.dropna(subset=[col]), col, k)
+                    ax.plot(c.index, c, color=colour, label=label)
+        row[0].set(xlabel="episode", ylabel=env_id,
+                   title=f"critic Q (solid), true return (dashed); mean of {_runs(d)} runs")
         row[0].legend(fontsize=7)
         for ax, (_, title, scale) in zip(row[1:], panels):
             ax.set(xlabel="episode", title=title, yscale=scale)
