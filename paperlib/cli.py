@@ -233,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_list.set_defaults(func=cmd_list)
     p_rep = sub.add_parser("reproduce", help="run the notebooks in order under papermill")
     p_rep.add_argument("--preset", default=default_preset(), choices=PRESETS,
-                       help="smoke: seconds per notebook; quick: every notebook in about 40 min on 2 cores; "
+                       help="smoke: seconds per notebook; quick: every notebook in about 31 min on 2 cores (--workers 2); "
                             "paper: appendix settings and 50 runs")
     p_rep.add_argument("--only", nargs="+", metavar="NOTEBOOK", help="run only these notebooks (by name)")
     p_rep.add_argument("--output-dir", help="root of the results (default: outputs/)")
