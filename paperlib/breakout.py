@@ -1,22 +1,19 @@
-"""Atari Breakout data: the environment, an ε-greedy ball-tracking controller, the episode cache and the frame dataset."""
+"""Atari Breakout data: the environment, the RAM, an ε-greedy ball-tracking controller, the episode cache and the frame dataset."""
 from __future__ import annotations
 
 import hashlib
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 import tqdm
 
-from .config import ATARI_APPENDIX, TARGETS, NotebookSpec, Param, ParameterError, output_root
+from .config import ParameterError, output_root
 from .results import atomic_path, write_json
-
-if TYPE_CHECKING:
-    import pandas as pd
 
 ENV_ID = "ALE/Breakout-v5"
 NOOP, FIRE, RIGHT, LEFT = 0, 1, 2, 3
@@ -394,106 +391,3 @@ class FrameDataset:
         for chunk in self.frames.split(4096):
             total += chunk.double().sum(0)
         return (total / len(self.frames) / 255.0).float()
-
-
-# --------------------------------------------------------------------------------------------
-# The notebook's parameters
-# --------------------------------------------------------------------------------------------
-def record_config(p) -> RecordConfig:
-    """The recording parameters of a resolved notebook run (train and held-out together)."""
-    return RecordConfig(episodes=p.episodes + p.test_episodes, max_episode_steps=p.max_episode_steps,
-                        epsilon=p.epsilon, frame_skip=p.frame_skip, sticky_prob=p.sticky_prob,
-                        frame_size=p.frame_size, grayscale=p.grayscale, seed=p.seed)
-
-
-_A = ATARI_APPENDIX
-SPEC = NotebookSpec(
-    name="03_breakout",
-    title="Atari Breakout: one-step vs multi-step frame prediction (paper Figs. 5-6)",
-    params=(
-        Param("episodes", "int", "training episodes recorded (the paper: 100)", minimum=1),
-        Param("test_episodes", "int", "held-out episodes recorded besides them", minimum=1),
-        Param("max_episode_steps", "int", "cap on an episode's steps; None: play to game over",
-              minimum=1, nullable=True),
-        Param("epsilon", "float", "ε of the ε-greedy controller that records the data", minimum=0),
-        Param("frame_skip", "int", "emulator frames per step (v5 default 4)", minimum=1),
-        Param("sticky_prob", "float", "sticky-action probability (v5 default 0.25; ours 0)", minimum=0),
-        Param("frame_size", "str", "frame height x width after area resizing", FRAME_SIZES),
-        Param("grayscale", "bool", "one luminance channel instead of RGB"),
-        Param("history", "int", "stacked input frames (Oh et al.: 4)", minimum=1),
-        Param("max_horizon", "int", "n: steps predicted ahead", minimum=1),
-        Param("target", "str", "decoder output: the frame (absolute, Oh et al.) or its change from "
-                               "the last input frame (delta)", TARGETS),
-        Param("residual_blocks", "int", "down- and up-sampling residual blocks (paper: 4)", minimum=1),
-        Param("unit_size", "int", "residual unit channels (paper: 128)", minimum=1),
-        Param("latent_size", "int", "latent and gate factors (paper: 2048)", minimum=1),
-        Param("final_conv_size", "int", "channels of the last up-sampling block (paper: 32)", minimum=1),
-        Param("batch_size", "int", "start states per horizon per update: an update holds "
-                                   "batch_size x max_horizon (paper: 4)", minimum=1),
-        Param("lr", "float", "Adam step size, the same for both models (paper: 1e-4)", minimum=0),
-        Param("train_steps", "int", "updates per model, the same for both", minimum=1),
-        Param("eval_starts", "int", "held-out start states evaluated (evenly spaced)", minimum=1),
-        Param("random_episodes", "int", "episodes of the random policy and controller scored", minimum=1),
-        Param("example_rows", "int", "example rows in the Fig. 6 panel", minimum=1),
-        Param("device", "str", "where the models train; auto: cuda if available", DEVICES),
-        Param("retrain", "bool", "train again even if a checkpoint with these parameters exists"),
-        Param("rebuild_data", "bool", "record again if the cache was made with other parameters"),
-    ),
-    presets={
-        "smoke": dict(seed=0, episodes=2, test_episodes=1, max_episode_steps=120, epsilon=0.05,
-                      frame_skip=4, sticky_prob=0.0, frame_size="32x32", grayscale=True, history=4,
-                      max_horizon=4, target="delta", residual_blocks=3, unit_size=8, latent_size=64,
-                      final_conv_size=8, batch_size=1, lr=5e-4, train_steps=20, eval_starts=24,
-                      random_episodes=2, example_rows=2, device="auto", retrain=False, rebuild_data=False),
-        "quick": dict(seed=0, episodes=10, test_episodes=4, max_episode_steps=2000, epsilon=0.05,
-                      frame_skip=4, sticky_prob=0.0, frame_size="64x64", grayscale=True, history=4,
-                      max_horizon=10, target="delta", residual_blocks=3, unit_size=16, latent_size=512,
-                      final_conv_size=8, batch_size=1, lr=5e-4, train_steps=5000, eval_starts=400,
-                      random_episodes=10, example_rows=2, device="auto", retrain=False, rebuild_data=False),
-        "paper": dict(seed=0, episodes=100, test_episodes=10, max_episode_steps=None, epsilon=0.05,
-                      frame_skip=4, sticky_prob=0.0, frame_size="210x160", grayscale=False, history=4,
-                      max_horizon=10, target="absolute", residual_blocks=_A.down_sampling_residual_blocks,
-                      unit_size=_A.residual_unit_size, latent_size=_A.latent_size,
-                      final_conv_size=_A.final_conv_size, batch_size=_A.batch_size, lr=_A.adam_lr,
-                      train_steps=200_000, eval_starts=5000, random_episodes=30, example_rows=2,
-                      device="auto", retrain=False, rebuild_data=False),
-    },
-)
-
-
-def check_params(p) -> None:
-    """Checks that span parameters (SPEC checks each alone); raises ParameterError."""
-    if p.sticky_prob > 1:
-        raise ParameterError(f"parameter 'sticky_prob' = {p.sticky_prob!r} is not allowed: expected a "
-                             "probability in [0, 1]")
-    if p.epsilon > 1:
-        raise ParameterError(f"parameter 'epsilon' = {p.epsilon!r} is not allowed: expected a "
-                             "probability in [0, 1]")
-    if p.max_episode_steps is not None and p.max_episode_steps < p.history + p.max_horizon:
-        raise ParameterError(f"parameter 'max_episode_steps' = {p.max_episode_steps!r} is not allowed: "
-                             f"expected >= history + max_horizon = {p.history + p.max_horizon}")
-
-
-def train_test(data: EpisodeData, p) -> tuple[FrameDataset, FrameDataset]:
-    """The training and held-out datasets, split by whole episodes (seeded by ``p.seed``)."""
-    train_ids, test_ids = split_episodes(data.n_episodes, p.test_episodes, p.seed)
-    return (FrameDataset(data, train_ids, p.history, p.max_horizon),
-            FrameDataset(data, test_ids, p.history, p.max_horizon))
-
-
-def score_table(data: EpisodeData, p) -> "pd.DataFrame":
-    """Mean score per episode: the ε-greedy controller (the recorded episodes) against random play.
-
-    The random policy plays ``p.random_episodes`` episodes under the same settings and step cap.
-    """
-    import pandas as pd
-
-    cfg = record_config(p)
-    random = policy_scores("random", p.random_episodes, cfg, seed=p.seed)
-    rows = [("controller (ε-greedy, recorded data)", data.scores, data.lengths()),
-            ("uniform random", random, None)]
-    return pd.DataFrame([{"policy": name, "episodes": len(s), "mean_score": float(np.mean(s)),
-                          "std_score": float(np.std(s)), "min_score": float(np.min(s)),
-                          "max_score": float(np.max(s)),
-                          "mean_steps": float(np.mean(lengths)) if lengths is not None else np.nan}
-                         for name, s, lengths in rows])

@@ -368,7 +368,9 @@ EARLY = [1, 2, 3]  # "performs well for the first 3 time steps"
 BREAKOUT_SENTENCE = ("the one-step model performs well for the first 3 time steps, but then becomes inaccurate very "
                      "quickly. ... The multi-step models' error is much lower than that of the one-step model, "
                      "although the models increase in error slightly as the horizon increases.")
-LogError = Callable[[str, list[int]], np.ndarray]  # (model, horizons) -> per episode mean log error
+OBJECTS_SENTENCE = ("Rollouts using the one-step model did not accurately capture ball and paddle location ... "
+                    "the multi-step model accurately predicted the location of the paddle (and sometimes the ball).")
+LogError = Callable[[str, list[int]], np.ndarray]  # (model, horizons) -> per episode mean (log) value
 
 
 def _good_early(log_error: LogError, n: int) -> np.ndarray:
@@ -390,18 +392,31 @@ def _grows_slowly(log_error: LogError, n: int) -> np.ndarray:
             - (log_error("multi_step", [n]) - log_error("multi_step", [1])))
 
 
+def _paddle_closer(mean: LogError, n: int) -> np.ndarray:
+    return mean("one_step", long_horizons(n)) - mean("multi_step", long_horizons(n))
+
+
+def _ball_found_more(mean: LogError, n: int) -> np.ndarray:
+    return mean("multi_step", long_horizons(n)) - mean("one_step", long_horizons(n))
+
+
 def _breakout_claim(claim_id: str, description: str, statistic: str,
-                    per_episode: Callable[[LogError, int], np.ndarray]) -> Claim:
+                    per_episode: Callable[[LogError, int], np.ndarray], value: str = "mse",
+                    paper: str = BREAKOUT_SENTENCE) -> Claim:
+    """A claim on per-episode means of ``value`` (``mse``: of its log) over sets of horizons."""
     def measure(t: Tables) -> dict[str, Sample]:
         e = t["episode_errors"]
-        wide = e.pivot_table(index="episode", columns=["model", "horizon"], values="mse")
         n = int(e["horizon"].max())
         if min(long_horizons(n)) <= max(EARLY):  # the long horizons must not overlap h = 1..3: n >= 6
             return {BREAKOUT_ENV: Sample(np.array([]), f"needs long horizons beyond h = {max(EARLY)}; n = {n}")}
-        values = per_episode(lambda model, hs: np.log(wide[model][hs].to_numpy()).mean(1), n)
+        if value not in e:
+            return {BREAKOUT_ENV: Sample(np.array([]), f"no column {value!r} in the summary")}
+        wide = e.pivot_table(index="episode", columns=["model", "horizon"], values=value, dropna=False)
+        lift = np.log if value == "mse" else np.asarray
+        values = per_episode(lambda model, hs: lift(wide[model][hs].to_numpy()).mean(1), n)
         return {BREAKOUT_ENV: Sample(values, f"n = {n}; long horizons {n // 2 + 1}..{n}")}
 
-    return Claim(f"breakout.{claim_id}", "03_breakout", BREAKOUT_SENTENCE, description, statistic,
+    return Claim(f"breakout.{claim_id}", "03_breakout", paper, description, statistic,
                  "held-out episode", ">", measure, reads=("episode_errors",), scope="held-out episodes")
 
 
@@ -414,6 +429,12 @@ BREAKOUT = (
                     "mean over h > n/2 of log(one-step error / multi-step error)", _multi_lower),
     _breakout_claim("multi_step_grows_slowly", "multi-step error grows less from h = 1 to h = n than one-step",
                     "log(one-step(n) / one-step(1)) - log(multi-step(n) / multi-step(1))", _grows_slowly),
+    _breakout_claim("paddle_multi_closer", "multi-step predictions put the paddle closer to where it is (h > n/2)",
+                    "mean over h > n/2 of one-step minus multi-step paddle error (native pixels)", _paddle_closer,
+                    value="paddle_error", paper=OBJECTS_SENTENCE),
+    _breakout_claim("ball_multi_found_more", "multi-step predictions show the ball more often (h > n/2)",
+                    "mean over h > n/2 of multi-step minus one-step fraction of true balls found in the prediction",
+                    _ball_found_more, value="ball_found_rate", paper=OBJECTS_SENTENCE),
 )
 
 CLAIMS: tuple[Claim, ...] = THEORY + ACCURACY + PLANNING + BREAKOUT

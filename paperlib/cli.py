@@ -16,7 +16,7 @@ from .planning_experiment import (REWARD_CHECK_LRS, REWARD_CHECK_RUNS, TUNING_EP
 
 # Notebook order is the paper's order; each module holds its notebook's spec as SPEC.
 NOTEBOOK_MODULES: tuple[str, ...] = ("paperlib.theory", "paperlib.experiments", "paperlib.planning_experiment",
-                                     "paperlib.breakout", "paperlib.report")
+                                     "paperlib.breakout_experiment", "paperlib.report")
 
 
 def notebook_specs() -> list[NotebookSpec]:

@@ -29,6 +29,8 @@ FIGURES: tuple[tuple[str, str, str], ...] = (
     ("02_planning", "auc.png", "Fig. 4, column 3: return AUC against horizon; 50 runs"),
     ("03_breakout", "breakout_error_by_horizon.png", "Fig. 5: held-out frame error against horizon"),
     ("03_breakout", "breakout_examples.png", "Fig. 6: input, true frame, one-step and multi-step 10-step predictions"),
+    ("03_breakout", "breakout_objects.png", "(Fig. 6 as numbers, not in the paper) where the predictions put the "
+                                            "paddle and the ball"),
 )
 VERSIONS = ("torch", "numpy", "scipy", "pandas", "gymnasium", "ale-py", "papermill", "matplotlib")
 

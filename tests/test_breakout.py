@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from paperlib import breakout as B
-from paperlib import video as V
+from paperlib import breakout_experiment as V
+from paperlib import frame_models as M
 from paperlib.config import ATARI_APPENDIX, ParameterError
 
 TINY = B.RecordConfig(episodes=3, max_episode_steps=40, epsilon=0.05, frame_skip=4, sticky_prob=0.0,
@@ -37,42 +38,42 @@ def tiny_data():
 
 
 def smoke_params(tmp_path, **over):
-    return B.SPEC.resolve(dict(preset="smoke", output_dir=str(tmp_path / "run"), **over))
+    return V.SPEC.resolve(dict(preset="smoke", output_dir=str(tmp_path / "run"), **over))
 
 
 # ---------------------------------------------------------------------------------- models
 def test_smoke_model_shapes(tmp_path):
     p = smoke_params(tmp_path)
     shape = (1, 32, 32)
-    one, multi = (V.FrameNet(V.model_config(k, p, shape)) for k in V.MODELS)
+    one, multi = (M.FrameNet(V.model_config(k, p, shape)) for k in V.MODELS)
     frames = torch.randint(0, 256, (3, p.history, *shape), dtype=torch.uint8)
     actions = torch.randint(0, B.N_ACTIONS, (3, p.max_horizon))
-    assert V.predict_multi(multi, frames, actions).shape == (3, p.max_horizon, *shape)
-    assert V.rollout(one, frames, actions).shape == (3, p.max_horizon, *shape)
+    assert M.predict_multi(multi, frames, actions).shape == (3, p.max_horizon, *shape)
+    assert M.rollout(one, frames, actions).shape == (3, p.max_horizon, *shape)
     assert len(multi.gate.action) == p.max_horizon and len(one.gate.action) == 1
     with pytest.raises(ValueError):
         one(one.normalise(frames), actions)  # the one-step model has a single action layer
 
 
 def test_paper_model_shapes():
-    cfg = V.paper_config(horizons=10)
+    cfg = M.paper_config(horizons=10)
     assert (cfg.blocks, cfg.unit, cfg.latent, cfg.final_conv) == (
         ATARI_APPENDIX.down_sampling_residual_blocks, ATARI_APPENDIX.residual_unit_size,
         ATARI_APPENDIX.latent_size, ATARI_APPENDIX.final_conv_size)
-    net = V.FrameNet(cfg)
+    net = M.FrameNet(cfg)
     assert len(net.encoder.blocks) == 4 and len(net.decoder.blocks) == 4 and len(net.gate.action) == 10
     assert net.decoder.out.in_channels == 32 and net.encoder.fc.out_features == 2048
     frames = torch.zeros(1, 4, 3, 210, 160, dtype=torch.uint8)
     # One horizon keeps the CPU forward cheap; horizons share everything but the action layer.
-    out = V.predict_multi(net, frames, torch.tensor([[B.FIRE]]))
+    out = M.predict_multi(net, frames, torch.tensor([[B.FIRE]]))
     assert out.shape == (1, 1, 3, 210, 160)
     assert net.gate.action[9].in_features == 10 * B.N_ACTIONS
 
 
 def _net(horizons, seed=0):
     torch.manual_seed(seed)
-    cfg = V.FrameModelConfig(frame_shape=(1, 32, 32), horizons=horizons, unit=8, latent=32, final_conv=8)
-    net = V.FrameNet(cfg, torch.full((1, 32, 32), 0.5))  # outputs mostly inside [0, 1]
+    cfg = M.FrameModelConfig(frame_shape=(1, 32, 32), horizons=horizons, unit=8, latent=32, final_conv=8)
+    net = M.FrameNet(cfg, torch.full((1, 32, 32), 0.5))  # outputs mostly inside [0, 1]
     with torch.no_grad():  # make the gate's output depend visibly on every input
         for prm in net.parameters():
             prm.add_(0.05 * torch.randn_like(prm))
@@ -85,16 +86,16 @@ def test_multi_step_never_sees_its_own_or_future_frames(tiny_data):
     data = B.FrameDataset(tiny_data, [0], history=4, horizon=4)
     starts = data.starts[::8][:3]  # windows 8 apart: no start's future is another's input
     frames, actions, targets = data.batch(starts)
-    pred = V.predict_multi(net, frames, actions)
+    pred = M.predict_multi(net, frames, actions)
     # Altering the true future frames (the dataset's targets) changes nothing...
     data.frames[starts[:, None] + torch.arange(1, 5)] = 255 - data.frames[starts[:, None] + torch.arange(1, 5)]
     frames2, actions2, targets2 = data.batch(starts)
     assert not torch.equal(targets, targets2)
-    assert torch.equal(V.predict_multi(net, frames2, actions2), pred)
+    assert torch.equal(M.predict_multi(net, frames2, actions2), pred)
     # ...and the prediction for horizon l depends on a_0..a_{l-1} only.
     later = actions.clone()
     later[:, 2:] = (later[:, 2:] + 1) % B.N_ACTIONS
-    pred2 = V.predict_multi(net, frames, later)
+    pred2 = M.predict_multi(net, frames, later)
     assert torch.equal(pred2[:, :2], pred[:, :2])
     assert not torch.allclose(pred2[:, 2:], pred[:, 2:])
 
@@ -114,7 +115,7 @@ def test_one_step_rollout_feeds_back_its_predictions():
     net = _net(horizons=1)
     frames = torch.randint(0, 256, (2, 4, 1, 32, 32), dtype=torch.uint8)
     actions = torch.tensor([[2, 3], [3, 2]])
-    out = V.rollout(net, frames, actions)
+    out = M.rollout(net, frames, actions)
     with torch.no_grad():
         x = net.normalise(frames)
         first = net.to_pixels(net(x, actions[:, :1])[:, 0])
@@ -180,7 +181,7 @@ def test_bad_parameters_fail_before_work(tmp_path):
     with pytest.raises(ParameterError, match="device"):
         smoke_params(tmp_path, device="tpu")
     with pytest.raises(ParameterError, match="sticky_prob"):
-        B.check_params(smoke_params(tmp_path, sticky_prob=1.5))
+        V.check_params(smoke_params(tmp_path, sticky_prob=1.5))
 
 
 # ---------------------------------------------------------------------------------- training
@@ -204,12 +205,36 @@ def test_training_is_deterministic_and_checkpoints_reload(tmp_path, tiny_data):
     assert res_one.target_frames == res_a.target_frames == p.batch_size * p.max_horizon
 
 
+def test_a_checkpoint_of_another_initialisation_is_not_reused(tmp_path, tiny_data, monkeypatch):
+    p = smoke_params(tmp_path, train_steps=3)
+    data = B.FrameDataset(tiny_data, [0, 1], p.history, p.max_horizon)
+    cpu = torch.device("cpu")
+    assert not V.train("one_step", data, p, cpu, progress=False, checkpoint=tmp_path / "c.pt")[1].loaded
+    assert V.train("one_step", data, p, cpu, progress=False, checkpoint=tmp_path / "c.pt")[1].loaded
+    monkeypatch.setattr(M, "DELTA_OUT_SCALE", 0.0)
+    monkeypatch.setattr(V, "DELTA_OUT_SCALE", 0.0)
+    net, res = V.train("one_step", data, p, cpu, progress=False, checkpoint=tmp_path / "c.pt")
+    assert not res.loaded
+
+
+def test_an_untrained_delta_model_is_near_copying_the_last_frame_and_passes_gradient_back():
+    cfg = M.FrameModelConfig(frame_shape=(1, 32, 32), horizons=1, blocks=2, unit=4, latent=16, final_conv=4,
+                             target="delta")
+    torch.manual_seed(0)
+    net = M.FrameNet(cfg)
+    frames = torch.rand(2, 4, 1, 32, 32)
+    out = net(frames, torch.zeros(2, 1, dtype=torch.long))
+    assert (out[:, 0] - frames[:, -1]).abs().max() < 0.5 and not torch.equal(out[:, 0], frames[:, -1])
+    out.sum().backward()
+    assert net.encoder.fc.weight.grad.abs().sum() > 0  # a zero last layer would pass none back
+
+
 # ---------------------------------------------------------------------------------- notebook
 def test_notebook_smoke_run_writes_breakout_csv(tmp_path):
     import papermill
 
     out = tmp_path / "nb"
-    papermill.execute_notebook(str(B.SPEC.path), str(tmp_path / "03.ipynb"), kernel_name="python3",
+    papermill.execute_notebook(str(V.SPEC.path), str(tmp_path / "03.ipynb"), kernel_name="python3",
                                parameters={"preset": "smoke", "output_dir": str(out)}, progress_bar=False,
                                cwd=str(tmp_path))
     df = pd.read_csv(out / "breakout.csv")

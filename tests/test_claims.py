@@ -98,10 +98,17 @@ def test_planning_scope_and_selection():
 
 
 def breakout_episodes(one, multi, copy, episodes: int = 6, noise: float = 0.05) -> pd.DataFrame:
+    """Per-episode errors where a model's pixel error is f(h); its paddle error and ball-found rate
+    follow the pixel error (a worse frame places the objects worse)."""
     rng = np.random.default_rng(2)
-    return pd.DataFrame([dict(episode=e, model=m, horizon=h, mse=f(h) * np.exp(noise * rng.normal()))
-                         for e in range(episodes) for h in range(1, 11)
-                         for m, f in (("one_step", one), ("multi_step", multi), ("copy_last", copy))])
+    rows = []
+    for e in range(episodes):
+        for h in range(1, 11):
+            for m, f in (("one_step", one), ("multi_step", multi), ("copy_last", copy)):
+                mse = f(h) * np.exp(noise * rng.normal())
+                rows.append(dict(episode=e, model=m, horizon=h, mse=mse, paddle_error=1e4 * mse,
+                                 ball_found_rate=float(np.exp(-1e3 * mse)), ball_error=1e4 * mse))
+    return pd.DataFrame(rows)
 
 
 def test_breakout_claims_on_known_data():
@@ -112,6 +119,8 @@ def test_breakout_claims_on_known_data():
     swapped = paper_like.replace({"one_step": "multi_step", "multi_step": "one_step"})
     v = verdicts("03_breakout", {"episode_errors": swapped})
     assert v[("breakout.multi_step_lower", claims.BREAKOUT_ENV)] == "contradicted"
+    assert v[("breakout.paddle_multi_closer", claims.BREAKOUT_ENV)] == "contradicted"
+    assert v[("breakout.ball_multi_found_more", claims.BREAKOUT_ENV)] == "contradicted"
     two = paper_like[paper_like["episode"] < 2]  # two held-out episodes are not an interval estimate
     assert set(verdicts("03_breakout", {"episode_errors": two}).values()) == {"not testable"}
 

@@ -74,3 +74,27 @@ def training_curves(results: Mapping[str, Any], window: int = 50):
     ax.legend(frameon=False)
     fig.tight_layout()
     return fig
+
+
+OBJECT_PANELS = (("paddle_error", "paddle error (native pixels)"),
+                 ("ball_found_rate", "true balls found in the prediction"),
+                 ("ball_error", "ball error where found (native pixels)"))
+
+
+def object_errors(summary: pd.DataFrame) -> plt.Figure:
+    """Where the predictions put the paddle and the ball, against horizon: mean over held-out episodes
+    with a 95% bootstrap band over episodes (``breakout_experiment.object_summary``)."""
+    style()
+    fig, axes = plt.subplots(1, len(OBJECT_PANELS), figsize=(5 * len(OBJECT_PANELS), 3.6))
+    for ax, (metric, title) in zip(axes, OBJECT_PANELS):
+        for model, g in summary[summary["metric"] == metric].groupby("model", sort=False):
+            kw = ({"color": MODEL_COLOURS[model], "label": MODEL_LABELS[model], "marker": "o"}
+                  if model in MODEL_COLOURS else dict(REFERENCE_STYLE))
+            ax.plot(g["horizon"], g["mean"], **kw)
+            ax.fill_between(g["horizon"], g["low"], g["high"], color=kw["color"], alpha=0.2, lw=0)
+        ax.set(xlabel="prediction horizon (steps of 4 frames)", title=title)
+    runs = int(summary["runs"].max()) if len(summary) else 0
+    axes[0].legend(frameon=False, fontsize=8)
+    fig.suptitle(f"Objects in the predicted frames, {runs} held-out episodes")
+    fig.tight_layout()
+    return fig

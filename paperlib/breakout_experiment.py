@@ -1,4 +1,4 @@
-"""Action-conditional frame models after Oh et al. (2015): one-step and multi-step, their training and evaluation."""
+"""The Breakout experiment of notebook 03 (paper Figs. 5-6): its parameters, training both frame models, evaluation."""
 from __future__ import annotations
 
 import time
@@ -9,217 +9,19 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
 import tqdm
 
-from .breakout import N_ACTIONS, FrameDataset
-from .config import ATARI_APPENDIX, TARGETS, ParameterError
+from .breakout import (DEVICES, FRAME_SIZES, N_ACTIONS, EpisodeData, FrameDataset, RecordConfig, policy_scores,
+                       split_episodes)
+from .breakout_objects import position_errors
+from .config import ATARI_APPENDIX, TARGETS, NotebookSpec, Param, ParameterError
+from .frame_models import DELTA_OUT_SCALE, FrameModelConfig, FrameNet, predict_multi, rollout
 from .results import save_torch
+from .stats import CURVE_RESAMPLES, interval_table
 
 MODELS: tuple[str, ...] = ("one_step", "multi_step")
 REFERENCE = "copy_last"  # predicts that nothing moves: the error a model has to beat
-
-
-# --------------------------------------------------------------------------------------------
-# Architecture
-# --------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class FrameModelConfig:
-    """Sizes of one frame model. ``horizons`` = number of action layers: 1 is the one-step model."""
-
-    frame_shape: tuple[int, int, int]  # (C, H, W)
-    history: int = 4
-    n_actions: int = N_ACTIONS
-    horizons: int = 1
-    blocks: int = ATARI_APPENDIX.down_sampling_residual_blocks
-    unit: int = ATARI_APPENDIX.residual_unit_size
-    latent: int = ATARI_APPENDIX.latent_size
-    final_conv: int = ATARI_APPENDIX.final_conv_size
-    # "absolute": the decoder outputs the frame (Oh et al.); "delta": it outputs the change from
-    # the last input frame, so an untrained model starts as "copy the last frame".
-    target: str = "absolute"
-
-    def sizes(self) -> list[tuple[int, int]]:
-        """Spatial size at the input and after each down-sampling block (stride 2, 'same' padding)."""
-        sizes = [tuple(self.frame_shape[1:])]
-        for _ in range(self.blocks):
-            h, w = sizes[-1]
-            sizes.append(((h + 1) // 2, (w + 1) // 2))
-        return sizes
-
-
-def paper_config(horizons: int, frame_shape: tuple[int, int, int] = (3, 210, 160)) -> FrameModelConfig:
-    """The appendix's Table 2 sizes on Oh et al.'s 210x160 RGB frames."""
-    return FrameModelConfig(frame_shape=frame_shape, horizons=horizons)
-
-
-class DownBlock(nn.Module):
-    """Residual block that halves the resolution: two 3x3 convs beside a strided 1x1 projection."""
-
-    def __init__(self, c_in: int, c_out: int):
-        super().__init__()
-        self.conv1 = nn.Conv2d(c_in, c_out, 3, stride=2, padding=1)
-        self.conv2 = nn.Conv2d(c_out, c_out, 3, padding=1)
-        self.skip = nn.Conv2d(c_in, c_out, 1, stride=2)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.relu(self.conv2(F.relu(self.conv1(x))) + self.skip(x))
-
-
-class UpBlock(nn.Module):
-    """Residual block that doubles the resolution: a 3x3 deconv and a conv beside an upsampled 1x1."""
-
-    def __init__(self, c_in: int, c_out: int):
-        super().__init__()
-        self.deconv = nn.ConvTranspose2d(c_in, c_out, 3, stride=2, padding=1)
-        self.conv = nn.Conv2d(c_out, c_out, 3, padding=1)
-        self.skip = nn.Conv2d(c_in, c_out, 1)
-
-    def forward(self, x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-        main = self.conv(F.relu(self.deconv(x, output_size=size)))
-        # A 1x1 conv commutes with nearest upsampling: apply it at the low resolution, 4x cheaper.
-        return F.relu(main + F.interpolate(self.skip(x), size=size, mode="nearest"))
-
-
-class Encoder(nn.Module):
-    """Stacked frames -> latent h (conv encoder + fully connected layer, Oh et al.)."""
-
-    def __init__(self, cfg: FrameModelConfig):
-        super().__init__()
-        c_in = cfg.history * cfg.frame_shape[0]
-        self.blocks = nn.ModuleList(DownBlock(c_in if i == 0 else cfg.unit, cfg.unit) for i in range(cfg.blocks))
-        h, w = cfg.sizes()[-1]
-        self.fc = nn.Linear(cfg.unit * h * w, cfg.latent)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        for block in self.blocks:
-            x = block(x)
-        return F.relu(self.fc(x.flatten(1)))
-
-
-class Decoder(nn.Module):
-    """Latent -> frame: fully connected back to the feature map, up-sampling blocks, final conv."""
-
-    def __init__(self, cfg: FrameModelConfig):
-        super().__init__()
-        self.sizes = cfg.sizes()
-        self.unit = cfg.unit
-        h, w = self.sizes[-1]
-        self.fc = nn.Linear(cfg.latent, cfg.unit * h * w)
-        self.blocks = nn.ModuleList(UpBlock(cfg.unit, cfg.final_conv if i == cfg.blocks - 1 else cfg.unit)
-                                    for i in range(cfg.blocks))
-        self.out = nn.Conv2d(cfg.final_conv, cfg.frame_shape[0], 3, padding=1)  # no output nonlinearity
-
-    def forward(self, z: torch.Tensor) -> torch.Tensor:
-        h, w = self.sizes[-1]
-        x = F.relu(self.fc(z)).view(-1, self.unit, h, w)
-        for i, block in enumerate(self.blocks):
-            x = block(x, self.sizes[-2 - i])
-        return self.out(x)
-
-
-class ActionGate(nn.Module):
-    """Multiplicative action transformation h_dec = W_dec((W_enc h) ⊙ (W_a^l a_{0:l})) + b.
-
-    Oh et al.'s gate with one action layer per horizon l = 1..n: the paper's "n distinct linear
-    layers". Layer l reads the one-hot actions a_0..a_{l-1} concatenated (the zero-padded n-slot
-    encoding with the always-zero slots dropped, which changes nothing for a linear layer), so
-    the multi-step model is n distinct functions T^l(s, a_0..a_{l-1}) sharing encoder and decoder.
-    """
-
-    def __init__(self, cfg: FrameModelConfig):
-        super().__init__()
-        self.n_actions = cfg.n_actions
-        self.enc = nn.Linear(cfg.latent, cfg.latent, bias=False)
-        self.dec = nn.Linear(cfg.latent, cfg.latent)
-        self.action = nn.ModuleList(nn.Linear(l * cfg.n_actions, cfg.latent, bias=False)
-                                    for l in range(1, cfg.horizons + 1))
-
-    def forward(self, h: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """h (B, latent), actions (B, L) -> (B, L, latent): one gated code per horizon l <= L."""
-        factors = self.enc(h)
-        onehot = F.one_hot(actions, self.n_actions).to(h.dtype)
-        out = [self.dec(factors * self.action[l - 1](onehot[:, :l].flatten(1)))
-               for l in range(1, actions.shape[1] + 1)]
-        return torch.stack(out, 1)
-
-    def at(self, h: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor) -> torch.Tensor:
-        """Like forward, but one horizon per sample: sample i gets layer horizon[i] -> (B, latent)."""
-        factors = self.enc(h)
-        onehot = F.one_hot(actions, self.n_actions).to(h.dtype)
-        out = torch.empty_like(factors)
-        for l in horizon.unique().tolist():
-            rows = horizon == l
-            out[rows] = self.dec(factors[rows] * self.action[l - 1](onehot[rows, :l].flatten(1)))
-        return out
-
-
-class FrameNet(nn.Module):
-    """f(s_{t-k+1..t}, a_t..a_{t+L-1}) -> predicted s_{t+1..t+L} (normalised), L <= horizons.
-
-    The forward pass sees only the start frames and the actions, never a future or predicted
-    frame: with horizons = n this is the multi-step model; the one-step model is the same network
-    with horizons = 1, rolled out by :func:`rollout`.
-    """
-
-    def __init__(self, cfg: FrameModelConfig, mean_frame: torch.Tensor | None = None):
-        super().__init__()
-        self.cfg = cfg
-        # Shared layers first, so both models start from the same encoder/decoder weights.
-        self.encoder = Encoder(cfg)
-        self.decoder = Decoder(cfg)
-        self.gate = ActionGate(cfg)
-        self.register_buffer("mean", mean_frame if mean_frame is not None else torch.zeros(cfg.frame_shape))
-        if cfg.target not in TARGETS:
-            raise ParameterError(f"parameter 'target' = {cfg.target!r} is not allowed: expected one of {list(TARGETS)}")
-        if cfg.target == "delta":
-            nn.init.zeros_(self.decoder.out.weight)
-            nn.init.zeros_(self.decoder.out.bias)
-
-    def forward(self, frames: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        if actions.shape[1] > self.cfg.horizons:
-            raise ValueError(f"{actions.shape[1]} actions given to a model with {self.cfg.horizons} action layers")
-        B, k = frames.shape[:2]
-        z = self.gate(self.encoder(frames.flatten(1, 2)), actions)
-        out = self.decoder(z.flatten(0, 1)).view(B, actions.shape[1], *self.cfg.frame_shape)
-        return out + frames[:, -1:] if self.cfg.target == "delta" else out
-
-    def at(self, frames: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor) -> torch.Tensor:
-        """The prediction for horizon[i] steps ahead of sample i only, (B, C, H, W) (for training)."""
-        if int(horizon.max()) > self.cfg.horizons:
-            raise ValueError(f"horizon {int(horizon.max())} asked of a model with {self.cfg.horizons} action layers")
-        out = self.decoder(self.gate.at(self.encoder(frames.flatten(1, 2)), actions, horizon))
-        return out + frames[:, -1] if self.cfg.target == "delta" else out
-
-    # Oh et al.: inputs and targets are pixels / 255 minus the per-pixel mean image.
-    def normalise(self, frames_u8: torch.Tensor) -> torch.Tensor:
-        return frames_u8.float() / 255.0 - self.mean
-
-    def to_pixels(self, y: torch.Tensor) -> torch.Tensor:
-        return (y + self.mean).clamp(0.0, 1.0)
-
-
-@torch.no_grad()
-def predict_multi(net: FrameNet, frames_u8: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    """Multi-step predictions for l = 1..L in pixels [0, 1], straight from the start frames."""
-    return net.to_pixels(net(net.normalise(frames_u8), actions))
-
-
-@torch.no_grad()
-def rollout(net: FrameNet, frames_u8: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    """One-step rollout: predict s_{t+1}, push it onto the frame stack, repeat (pixels [0, 1]).
-
-    Each fed-back frame is clipped to the valid pixel range first, a free repair that can only
-    help the baseline.
-    """
-    x = net.normalise(frames_u8)
-    out = []
-    for i in range(actions.shape[1]):
-        pixels = net.to_pixels(net(x, actions[:, i:i + 1])[:, 0])
-        out.append(pixels)
-        x = torch.cat([x[:, 1:], (pixels - net.mean)[:, None]], 1)
-    return torch.stack(out, 1)
 
 
 def model_config(kind: str, p, frame_shape: tuple[int, int, int]) -> FrameModelConfig:
@@ -279,9 +81,9 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
     batch_starts = p.batch_size * n
     horizon = torch.ones(batch_starts, dtype=torch.long) if kind == "one_step" else \
         torch.arange(batch_starts) % n + 1
-    key = {"kind": kind, "config": asdict(cfg), "data": data.source, "episodes": data.episodes,
-           "steps": p.train_steps, "batch_starts": batch_starts, "horizons": horizon.tolist(), "lr": p.lr,
-           "seed": p.seed}
+    key = {"kind": kind, "config": asdict(cfg), "delta_out_scale": DELTA_OUT_SCALE, "data": data.source,
+           "episodes": data.episodes, "steps": p.train_steps, "batch_starts": batch_starts,
+           "horizons": horizon.tolist(), "lr": p.lr, "seed": p.seed}
     path = Path(checkpoint) if checkpoint is not None else Path(p.output_dir) / "checkpoints" / f"{kind}.pt"
     if path.exists() and not p.retrain:
         saved = torch.load(path, map_location=device, weights_only=True)
@@ -364,7 +166,9 @@ def predictions(nets: Mapping[str, FrameNet], frames: torch.Tensor, actions: tor
 @torch.no_grad()
 def evaluate(nets: Mapping[str, FrameNet], data: FrameDataset, starts: torch.Tensor, device: torch.device,
              batch: int = 64, progress: bool = True) -> pd.DataFrame:
-    """Per-sample held-out error: one row per (model, start, horizon), mse per pixel in [0, 1]²."""
+    """Per-sample held-out error: one row per (model, start, horizon): mse per pixel in [0, 1]², and
+    where the prediction puts the paddle and the ball against the true frame
+    (``breakout_objects.position_errors``: native pixels)."""
     for net in nets.values():
         net.eval()
     rows = []
@@ -372,12 +176,15 @@ def evaluate(nets: Mapping[str, FrameNet], data: FrameDataset, starts: torch.Ten
     for chunk in tqdm.tqdm(starts.split(batch), desc="evaluating", unit="batch", disable=not progress):
         frames, actions, targets = (t.to(device) for t in data.batch(chunk))
         truth = targets.float() / 255.0
+        true_np = truth.cpu().numpy()
         for kind, pred in predictions(nets, frames, actions).items():
             mse = ((pred - truth) ** 2).flatten(2).mean(-1).cpu().numpy()  # (B, n)
+            pred_np = pred.cpu().numpy()
             for l in range(n):
+                objects = position_errors(pred_np[:, l], true_np[:, l])
                 rows.append(pd.DataFrame({"model": kind, "start": chunk.numpy(),
                                           "episode": data.episode[chunk].numpy(), "horizon": l + 1,
-                                          "mse": mse[:, l]}))
+                                          "mse": mse[:, l], **objects}))
     return pd.concat(rows, ignore_index=True)
 
 
@@ -391,25 +198,48 @@ def summarise(samples: pd.DataFrame) -> pd.DataFrame:
 
 
 def episode_errors(samples: pd.DataFrame) -> pd.DataFrame:
-    """Per held-out episode, model and horizon: the mean error over the episode's start states. Start
-    states of one episode share its frames, so the claims resample episodes, not start states."""
-    return samples.groupby(["episode", "model", "horizon"], as_index=False)["mse"].mean()
+    """Per held-out episode, model and horizon, over the episode's start states: the mean pixel error,
+    the mean paddle error, the fraction of the true frames showing a ball in which the prediction shows
+    it too (``ball_found_rate``), and the mean ball error where it does. Start states of one episode
+    share its frames, so the claims resample episodes, not start states."""
+    g = samples.groupby(["episode", "model", "horizon"])
+    out = g[["mse", "paddle_error", "ball_error"]].mean()
+    out["ball_found_rate"] = g["ball_found"].sum() / g["ball_in_true"].sum().replace(0, np.nan)
+    return out.reset_index()
+
+
+def object_summary(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per (model, horizon) and object metric: the mean over held-out episodes with a 95% bootstrap
+    interval over episodes (``runs`` = episodes)."""
+    long = episodes.melt(id_vars=["episode", "model", "horizon"],
+                         value_vars=["paddle_error", "ball_found_rate", "ball_error"], var_name="metric")
+    return interval_table(long, ["metric", "model", "horizon"], "value", resamples=CURVE_RESAMPLES)
 
 
 def training_summary(results: Mapping[str, TrainResult]) -> str:
-    """A sentence per model on how far its training error fell (first 10% vs last 5% of updates).
-
-    Both models start at (delta target) or pass through a plateau where they predict "nothing moves";
-    a fall of under 10% means the model has barely left it, and its results say little.
-    """
+    """A sentence per model on its training error: first 10% against last 5% of the updates."""
     lines = []
     for kind, r in results.items():
         first = float(np.mean(r.losses[:max(1, r.steps // 10)]))
         last = float(np.mean(r.losses[-max(1, r.steps // 20):]))
-        drop = 1 - last / first
-        verdict = ("has barely left its starting plateau" if drop < 0.10 else "learned well past its start")
-        lines.append(f"{kind}: training MSE {first:.3g} (first 10% of updates) -> {last:.3g} (last 5%), "
-                     f"a {100 * drop:.0f}% fall: it {verdict}.")
+        lines.append(f"{kind}: training MSE {first:.3g} (first 10% of updates) -> {last:.3g} (last 5%).")
+    return "\n".join(lines)
+
+
+TRAINED = 0.5  # a model is trained when its held-out error at h = 1 is at most half of copying the last frame
+
+
+def trained_check(summary: pd.DataFrame) -> str:
+    """Plainly, per model: its held-out error at h = 1 against copying the last frame, and whether it
+    reaches ``TRAINED`` (at most half of it); a model that does not has learned little of the dynamics,
+    and a comparison with it says little about compounding errors."""
+    at1 = summary[summary["horizon"] == 1].set_index("model")["mse"]
+    lines = []
+    for kind in MODELS:
+        ratio = at1[kind] / at1[REFERENCE]
+        verdict = ("trained (at most half)" if ratio <= TRAINED else
+                   "NOT trained at this preset: above half, so this preset cannot test the paper's claim about it")
+        lines.append(f"{kind}: held-out error at h = 1 is {ratio:.2f} x copying the last frame: {verdict}.")
     return "\n".join(lines)
 
 
@@ -450,3 +280,104 @@ def size_table(p, paper: Mapping[str, Any]) -> pd.DataFrame:
              "lr", "train_steps"]
     return pd.DataFrame([{"parameter": n, "paper preset": paper[n], "this run": getattr(p, n),
                           "same": paper[n] == getattr(p, n)} for n in names])
+
+
+# --------------------------------------------------------------------------------------------
+# The notebook's parameters
+# --------------------------------------------------------------------------------------------
+def record_config(p) -> RecordConfig:
+    """The recording parameters of a resolved notebook run (train and held-out together)."""
+    return RecordConfig(episodes=p.episodes + p.test_episodes, max_episode_steps=p.max_episode_steps,
+                        epsilon=p.epsilon, frame_skip=p.frame_skip, sticky_prob=p.sticky_prob,
+                        frame_size=p.frame_size, grayscale=p.grayscale, seed=p.seed)
+
+
+_A = ATARI_APPENDIX
+SPEC = NotebookSpec(
+    name="03_breakout",
+    title="Atari Breakout: one-step vs multi-step frame prediction (paper Figs. 5-6)",
+    params=(
+        Param("episodes", "int", "training episodes recorded (the paper: 100)", minimum=1),
+        Param("test_episodes", "int", "held-out episodes recorded besides them", minimum=1),
+        Param("max_episode_steps", "int", "cap on an episode's steps; None: play to game over",
+              minimum=1, nullable=True),
+        Param("epsilon", "float", "ε of the ε-greedy controller that records the data", minimum=0),
+        Param("frame_skip", "int", "emulator frames per step (v5 default 4)", minimum=1),
+        Param("sticky_prob", "float", "sticky-action probability (v5 default 0.25; ours 0)", minimum=0),
+        Param("frame_size", "str", "frame height x width after area resizing", FRAME_SIZES),
+        Param("grayscale", "bool", "one luminance channel instead of RGB"),
+        Param("history", "int", "stacked input frames (Oh et al.: 4)", minimum=1),
+        Param("max_horizon", "int", "n: steps predicted ahead", minimum=1),
+        Param("target", "str", "decoder output: the frame (absolute, Oh et al.) or its change from "
+                               "the last input frame (delta)", TARGETS),
+        Param("residual_blocks", "int", "down- and up-sampling residual blocks (paper: 4)", minimum=1),
+        Param("unit_size", "int", "residual unit channels (paper: 128)", minimum=1),
+        Param("latent_size", "int", "latent and gate factors (paper: 2048)", minimum=1),
+        Param("final_conv_size", "int", "channels of the last up-sampling block (paper: 32)", minimum=1),
+        Param("batch_size", "int", "start states per horizon per update: an update holds "
+                                   "batch_size x max_horizon (paper: 4)", minimum=1),
+        Param("lr", "float", "Adam step size, the same for both models (paper: 1e-4)", minimum=0),
+        Param("train_steps", "int", "updates per model, the same for both", minimum=1),
+        Param("eval_starts", "int", "held-out start states evaluated (evenly spaced)", minimum=1),
+        Param("random_episodes", "int", "episodes of the random policy and controller scored", minimum=1),
+        Param("example_rows", "int", "example rows in the Fig. 6 panel", minimum=1),
+        Param("device", "str", "where the models train; auto: cuda if available", DEVICES),
+        Param("retrain", "bool", "train again even if a checkpoint with these parameters exists"),
+        Param("rebuild_data", "bool", "record again if the cache was made with other parameters"),
+    ),
+    presets={
+        "smoke": dict(seed=0, episodes=2, test_episodes=1, max_episode_steps=120, epsilon=0.05,
+                      frame_skip=4, sticky_prob=0.0, frame_size="32x32", grayscale=True, history=4,
+                      max_horizon=4, target="delta", residual_blocks=3, unit_size=8, latent_size=64,
+                      final_conv_size=8, batch_size=1, lr=5e-4, train_steps=20, eval_starts=24,
+                      random_episodes=2, example_rows=2, device="auto", retrain=False, rebuild_data=False),
+        "quick": dict(seed=0, episodes=10, test_episodes=4, max_episode_steps=2000, epsilon=0.05,
+                      frame_skip=4, sticky_prob=0.0, frame_size="64x64", grayscale=True, history=4,
+                      max_horizon=10, target="delta", residual_blocks=3, unit_size=16, latent_size=512,
+                      final_conv_size=8, batch_size=1, lr=5e-4, train_steps=5000, eval_starts=400,
+                      random_episodes=10, example_rows=2, device="auto", retrain=False, rebuild_data=False),
+        "paper": dict(seed=0, episodes=100, test_episodes=10, max_episode_steps=None, epsilon=0.05,
+                      frame_skip=4, sticky_prob=0.0, frame_size="210x160", grayscale=False, history=4,
+                      max_horizon=10, target="absolute", residual_blocks=_A.down_sampling_residual_blocks,
+                      unit_size=_A.residual_unit_size, latent_size=_A.latent_size,
+                      final_conv_size=_A.final_conv_size, batch_size=_A.batch_size, lr=_A.adam_lr,
+                      train_steps=200_000, eval_starts=5000, random_episodes=30, example_rows=2,
+                      device="auto", retrain=False, rebuild_data=False),
+    },
+)
+
+
+def check_params(p) -> None:
+    """Checks that span parameters (SPEC checks each alone); raises ParameterError."""
+    if p.sticky_prob > 1:
+        raise ParameterError(f"parameter 'sticky_prob' = {p.sticky_prob!r} is not allowed: expected a "
+                             "probability in [0, 1]")
+    if p.epsilon > 1:
+        raise ParameterError(f"parameter 'epsilon' = {p.epsilon!r} is not allowed: expected a "
+                             "probability in [0, 1]")
+    if p.max_episode_steps is not None and p.max_episode_steps < p.history + p.max_horizon:
+        raise ParameterError(f"parameter 'max_episode_steps' = {p.max_episode_steps!r} is not allowed: "
+                             f"expected >= history + max_horizon = {p.history + p.max_horizon}")
+
+
+def train_test(data: EpisodeData, p) -> tuple[FrameDataset, FrameDataset]:
+    """The training and held-out datasets, split by whole episodes (seeded by ``p.seed``)."""
+    train_ids, test_ids = split_episodes(data.n_episodes, p.test_episodes, p.seed)
+    return (FrameDataset(data, train_ids, p.history, p.max_horizon),
+            FrameDataset(data, test_ids, p.history, p.max_horizon))
+
+
+def score_table(data: EpisodeData, p) -> pd.DataFrame:
+    """Mean score per episode: the ε-greedy controller (the recorded episodes) against random play.
+
+    The random policy plays ``p.random_episodes`` episodes under the same settings and step cap.
+    """
+    cfg = record_config(p)
+    random = policy_scores("random", p.random_episodes, cfg, seed=p.seed)
+    rows = [("controller (ε-greedy, recorded data)", data.scores, data.lengths()),
+            ("uniform random", random, None)]
+    return pd.DataFrame([{"policy": name, "episodes": len(s), "mean_score": float(np.mean(s)),
+                          "std_score": float(np.std(s)), "min_score": float(np.min(s)),
+                          "max_score": float(np.max(s)),
+                          "mean_steps": float(np.mean(lengths)) if lengths is not None else np.nan}
+                         for name, s, lengths in rows])
