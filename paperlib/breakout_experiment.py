@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -62,11 +62,31 @@ class TrainResult:
     frames_per_second: float  # target frames regressed per second of training
     device: str
     losses: list[float]  # training MSE (normalised units) of each update
+    # (update, held-out mse at h = 1, mean over h = 1..n, the same two for copying the last frame),
+    # CURVE_POINTS times during training on CURVE_STARTS held-out start states; empty without held-out data.
+    held_out: list[list[float]] = field(default_factory=list)
     loaded: bool = False  # True when read from a checkpoint instead of trained now
 
 
+CURVE_POINTS, CURVE_STARTS = 20, 64
+
+
+@torch.no_grad()
+def _held_out_point(net: FrameNet, kind: str, data: FrameDataset, starts: torch.Tensor,
+                    device: torch.device) -> list[float]:
+    frames, actions, targets = (t.to(device) for t in data.batch(starts))
+    truth = targets.float() / 255.0
+    net.eval()
+    pred = predictions({kind: net}, frames, actions)
+    net.train()
+    mse = {k: ((v - truth) ** 2).flatten(2).mean(-1) for k, v in pred.items()}  # (B, n)
+    return [float(mse[kind][:, 0].mean()), float(mse[kind].mean()), float(mse[REFERENCE][:, 0].mean()),
+            float(mse[REFERENCE].mean())]
+
+
 def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool = True,
-          checkpoint: str | Path | None = None) -> tuple[FrameNet, TrainResult]:
+          checkpoint: str | Path | None = None, held_out: FrameDataset | None = None
+          ) -> tuple[FrameNet, TrainResult]:
     """Train the ``one_step`` or ``multi_step`` model on ``data`` by mean squared error.
 
     Both models do ``p.train_steps`` Adam updates at ``p.lr`` on B·n start states each (B =
@@ -74,7 +94,9 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
     many distinct states. The one-step model's target is always the next frame (the paper's
     baseline: 1-step transitions only). The multi-step model's horizons are dealt round-robin,
     l = 1..n, so every batch holds every horizon B times and its loss weighs them equally.
-    A checkpoint made with the same parameters is loaded instead unless ``p.retrain``.
+    With ``held_out``, the held-out error at every horizon is measured ``CURVE_POINTS`` times during
+    training (its time is not counted in the throughput). A checkpoint made with the same parameters
+    is loaded instead unless ``p.retrain``.
     """
     cfg = model_config(kind, p, data.frame_shape)
     n = p.max_horizon
@@ -83,7 +105,8 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
         torch.arange(batch_starts) % n + 1
     key = {"kind": kind, "config": asdict(cfg), "delta_out_scale": DELTA_OUT_SCALE, "data": data.source,
            "episodes": data.episodes, "steps": p.train_steps, "batch_starts": batch_starts,
-           "horizons": horizon.tolist(), "lr": p.lr, "seed": p.seed}
+           "horizons": horizon.tolist(), "lr": p.lr, "seed": p.seed,
+           "held_out": None if held_out is None else [held_out.episodes, CURVE_POINTS, CURVE_STARTS]}
     path = Path(checkpoint) if checkpoint is not None else Path(p.output_dir) / "checkpoints" / f"{kind}.pt"
     if path.exists() and not p.retrain:
         saved = torch.load(path, map_location=device, weights_only=True)
@@ -98,6 +121,9 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
     gen = torch.Generator().manual_seed(p.seed + 1)
     horizon_dev = horizon.to(device)
     losses = torch.zeros(p.train_steps, device=device)  # read back every 100 updates, not every one
+    curve, curve_seconds = [], 0.0
+    every = max(1, p.train_steps // CURVE_POINTS)
+    curve_starts = eval_starts(held_out, CURVE_STARTS) if held_out is not None else None
     if device.type == "cuda":
         torch.cuda.synchronize()
     start = time.perf_counter()
@@ -115,12 +141,16 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
         losses[step] = loss.detach()
         if step % 100 == 99:
             bar.set_postfix(mse=f"{losses[step - 99:step + 1].mean().item():.5f}", refresh=False)
+        if curve_starts is not None and (step + 1) % every == 0:
+            t0 = time.perf_counter()
+            curve.append([step + 1, *_held_out_point(net, kind, held_out, curve_starts, device)])
+            curve_seconds += time.perf_counter() - t0
     if device.type == "cuda":
         torch.cuda.synchronize()
-    seconds = time.perf_counter() - start
+    seconds = time.perf_counter() - start - curve_seconds
     result = TrainResult(kind=kind, steps=p.train_steps, batch_starts=batch_starts, target_frames=batch_starts,
                          seconds=seconds, frames_per_second=p.train_steps * batch_starts / seconds,
-                         device=str(device), losses=losses.cpu().tolist())
+                         device=str(device), losses=losses.cpu().tolist(), held_out=curve)
     net.eval()
     save_torch({"key": _jsonable(key), "state": net.state_dict(), "result": asdict(result)}, path)
     return net, result
@@ -264,12 +294,13 @@ def examples(nets: Mapping[str, FrameNet], data: FrameDataset, starts: torch.Ten
             **{kind: to_np(preds[kind][:, -1]) for kind in MODELS}}
 
 
-def train_both(data: FrameDataset, p, device: torch.device, progress: bool = True
-               ) -> tuple[dict[str, FrameNet], dict[str, TrainResult]]:
-    """Train (or load) the one-step and the multi-step model under the same budget."""
+def train_both(data: FrameDataset, p, device: torch.device, progress: bool = True,
+               held_out: FrameDataset | None = None) -> tuple[dict[str, FrameNet], dict[str, TrainResult]]:
+    """Train (or load) the one-step and the multi-step model under the same budget, each with its
+    held-out learning curve when ``held_out`` is given."""
     nets, results = {}, {}
     for kind in MODELS:
-        nets[kind], results[kind] = train(kind, data, p, device, progress=progress)
+        nets[kind], results[kind] = train(kind, data, p, device, progress=progress, held_out=held_out)
     return nets, results
 
 

@@ -205,6 +205,20 @@ def test_training_is_deterministic_and_checkpoints_reload(tmp_path, tiny_data):
     assert res_one.target_frames == res_a.target_frames == p.batch_size * p.max_horizon
 
 
+def test_held_out_learning_curve_does_not_change_training(tmp_path, tiny_data):
+    p = smoke_params(tmp_path, train_steps=V.CURVE_POINTS)
+    train = B.FrameDataset(tiny_data, [0, 1], p.history, p.max_horizon)
+    test = B.FrameDataset(tiny_data, [2], p.history, p.max_horizon)
+    cpu = torch.device("cpu")
+    net_a, plain = V.train("one_step", train, p, cpu, progress=False, checkpoint=tmp_path / "p.pt")
+    net_b, curved = V.train("one_step", train, p, cpu, progress=False, checkpoint=tmp_path / "q.pt", held_out=test)
+    assert plain.losses == curved.losses and plain.held_out == []
+    assert all(torch.equal(x, y) for x, y in zip(net_a.state_dict().values(), net_b.state_dict().values()))
+    c = np.asarray(curved.held_out)
+    assert c.shape == (V.CURVE_POINTS, 5) and c[-1, 0] == p.train_steps
+    assert np.allclose(c[:, 3], c[0, 3])  # copying the last frame does not learn
+
+
 def test_a_checkpoint_of_another_initialisation_is_not_reused(tmp_path, tiny_data, monkeypatch):
     p = smoke_params(tmp_path, train_steps=3)
     data = B.FrameDataset(tiny_data, [0, 1], p.history, p.max_horizon)

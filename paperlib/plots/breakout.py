@@ -62,16 +62,27 @@ def examples(ex: Mapping[str, Any]):
 
 
 def training_curves(results: Mapping[str, Any], window: int = 50):
-    """Training MSE (normalised units, moving average) against update, per model."""
+    """Per model against update: training MSE (normalised units, moving average) and, where measured,
+    held-out MSE at h = 1 and averaged over h = 1..n, with copying the last frame as the reference."""
     style()
-    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    curves = {kind: np.asarray(res.held_out) for kind, res in results.items() if len(res.held_out)}
+    fig, axes = plt.subplots(1, 1 + bool(curves), figsize=(5.5 * (1 + bool(curves)), 3.6), squeeze=False)
+    ax = axes[0, 0]
     for kind, res in results.items():
         losses = pd.Series(res.losses).rolling(window, min_periods=1).mean()
         ax.plot(np.arange(1, len(losses) + 1), losses, color=MODEL_COLOURS[kind], label=MODEL_LABELS[kind])
-    ax.set_yscale("log")
-    ax.set_xlabel("update")
-    ax.set_ylabel("training MSE (moving average)")
+    ax.set(yscale="log", xlabel="update", ylabel="training MSE (moving average)", title="training")
     ax.legend(frameon=False)
+    if curves:
+        ax = axes[0, 1]
+        for kind, c in curves.items():
+            ax.plot(c[:, 0], c[:, 1], color=MODEL_COLOURS[kind], marker=".", label=f"{MODEL_LABELS[kind]}, h = 1")
+            ax.plot(c[:, 0], c[:, 2], color=MODEL_COLOURS[kind], ls=":", label=f"{MODEL_LABELS[kind]}, mean over h")
+        c = next(iter(curves.values()))
+        ax.axhline(c[0, 3], **dict(REFERENCE_STYLE, label="copy last frame, h = 1"))
+        ax.axhline(c[0, 4], color="0.5", ls=":", label="copy last frame, mean over h")
+        ax.set(yscale="log", xlabel="update", ylabel="held-out MSE per pixel", title="held-out start states")
+        ax.legend(frameon=False, fontsize=7)
     fig.tight_layout()
     return fig
 
