@@ -142,13 +142,9 @@ def _longest_first(jobs: list, base: Path) -> list:
     """Jobs ordered so that the longest start first (fewer idle workers at the end): by the times an
     earlier run recorded in ``base``/timings.csv, else the later notebooks first (Breakout is the
     longest single job at the quick preset)."""
-    import pandas as pd
+    from .report import timings
 
-    path = base / "timings.csv"
-    known = {}
-    if path.exists():
-        t = pd.read_csv(path, keep_default_na=False)
-        known = {(r.notebook, r.job): float(r.seconds) for r in t.itertuples()}
+    known = {(r.notebook, r.job): float(r.seconds) for r in timings(base).itertuples()}
     order = {name: i for i, name in enumerate(sorted({j[0].name for j in jobs}))}
     return sorted(jobs, key=lambda j: (-known.get((j[0].name, j[2]), float("inf")), -order[j[0].name]))
 
@@ -164,16 +160,14 @@ def _record_timings(base: Path, times: list[tuple[str, str, float]], workers: in
     """Merge these runs' wall times into ``base``/timings.csv (a rerun replaces its own rows)."""
     import pandas as pd
 
+    from .report import timings
     from .results import save_csv
 
-    path = base / "timings.csv"
     new = pd.DataFrame(times, columns=["notebook", "job", "seconds"]).assign(workers=workers)
     new["seconds"] = new["seconds"].round(1)
-    if path.exists():
-        old = pd.read_csv(path, keep_default_na=False)
-        keep = ~old.set_index(["notebook", "job"]).index.isin(new.set_index(["notebook", "job"]).index)
-        new = pd.concat([old[keep], new], ignore_index=True)
-    save_csv(new.sort_values(["notebook", "job"]), path)
+    old = timings(base)
+    keep = ~old.set_index(["notebook", "job"]).index.isin(new.set_index(["notebook", "job"]).index)
+    save_csv(pd.concat([old[keep], new], ignore_index=True).sort_values(["notebook", "job"]), base / "timings.csv")
 
 
 def cmd_tune_critic(args: argparse.Namespace) -> int:

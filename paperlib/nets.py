@@ -155,13 +155,13 @@ class StackedAdam:
 
     @torch.no_grad()
     def step(self) -> None:
-        live = [i for i, p in enumerate(self.params) if p.grad is not None]
-        if not live:
+        with_grad = sum(p.grad is not None for p in self.params)
+        if not with_grad:
             return
-        if len(live) < len(self.params):  # a row's one step count must describe every tensor of it
+        if with_grad < len(self.params):  # a row's one step count must describe every tensor of it
             raise ValueError("parameter 'params': some have a gradient and some have none; a step needs all or none")
         self.t += 1
-        grads = [self.params[i].grad.contiguous() for i in live]  # as laid out as the parameters
+        grads = [p.grad.contiguous() for p in self.params]  # as laid out as the parameters
         waiting = self.first_step == 0
         if waiting.any():
             touched = torch.zeros(self.rows, dtype=torch.bool)
@@ -171,15 +171,14 @@ class StackedAdam:
         b1, b2 = self.betas
         t = self.row_steps().double()
         alpha = torch.where(t > 0, self._row_lr * (1 - b2 ** t).sqrt() / (1 - b1 ** t), 0.0).float()
-        updates = [self._update[i].zero_() for i in live]
+        updates = [u.zero_() for u in self._update]
         # The kernel writes −m/(√v + ε) into the zeroed buffers: step size 1, and a step count so large
         # that its bias corrections are exactly 1.
-        torch._fused_adam_(updates, grads, [self.m[i] for i in live], [self.v[i] for i in live], [],
-                           [torch.tensor(_NO_BIAS_CORRECTION) for _ in live], lr=1.0, beta1=b1, beta2=b2,
+        torch._fused_adam_(updates, grads, self.m, self.v, [],
+                           [torch.tensor(_NO_BIAS_CORRECTION) for _ in updates], lr=1.0, beta1=b1, beta2=b2,
                            weight_decay=0.0, eps=self.eps, amsgrad=False, maximize=False)
-        for i, u in zip(live, updates):
-            p = self.params[i].detach()
-            p.addcmul_(u, alpha.view(-1, *([1] * (p.dim() - 1))))
+        for p, u in zip(self.params, updates):
+            p.detach().addcmul_(u, alpha.view(-1, *([1] * (p.dim() - 1))))
 
     def minimise(self, loss: torch.Tensor) -> None:
         self.zero_grad()

@@ -67,7 +67,9 @@ def rule_changes(summaries: Mapping[str, Mapping[str, pd.DataFrame]], table: pd.
 def timings(base: Path) -> pd.DataFrame:
     """The wall time of each notebook run, as `paperlib reproduce` recorded it in ``base``/timings.csv."""
     path = Path(base) / "timings.csv"
-    return pd.read_csv(path) if path.exists() else pd.DataFrame(columns=["notebook", "job", "seconds", "workers"])
+    if not path.exists():
+        return pd.DataFrame(columns=["notebook", "job", "seconds", "workers"])
+    return pd.read_csv(path, keep_default_na=False)  # job "" (a notebook with one job) stays "", not NaN
 
 
 def versions() -> dict[str, str]:
