@@ -1,7 +1,9 @@
 """The Breakout experiment of notebook 03 (paper Figs. 5-6): its parameters, training both frame models, evaluation."""
 from __future__ import annotations
 
+import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -9,15 +11,16 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 import torch
-import torch.nn.functional as F
 import tqdm
 
+from . import claims
 from .breakout import (DEVICES, FRAME_SIZES, N_ACTIONS, EpisodeData, FrameDataset, RecordConfig, policy_scores,
                        split_episodes)
 from .breakout_objects import position_errors
-from .config import ATARI_APPENDIX, TARGETS, NotebookSpec, Param, ParameterError
-from .frame_models import DELTA_OUT_SCALE, FrameModelConfig, FrameNet, predict_multi, rollout
+from .config import ATARI_APPENDIX, TARGETS, NotebookSpec, Param, ParameterError, torch_threads
+from .frame_models import ARCHITECTURE, DELTA_OUT_SCALE, FrameEnsemble, FrameModelConfig, predict_multi, rollout
 from .results import save_torch
+from .rng import RunStreams, run_seeds
 from .stats import CURVE_RESAMPLES, interval_table
 
 MODELS: tuple[str, ...] = ("one_step", "multi_step")
@@ -50,110 +53,137 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def model_seeds(p) -> list[int]:
+    """The training seeds of the reported models: ``p.seeds`` of them from base seed ``p.seed``."""
+    return run_seeds(p.seed, p.seeds)
+
+
 @dataclass
 class TrainResult:
-    """What training one model cost and how its loss went."""
+    """What training one kind of model (all its seeds at once) cost and how its loss went."""
 
     kind: str
+    seeds: list[int]
     steps: int
-    batch_starts: int  # start states per update (the same for both models)
-    target_frames: int  # frames regressed per update (one per start state)
+    batch_starts: int  # start states per update and seed (the same for both models)
+    target_frames: int  # frames regressed per update and seed (one per start state)
     seconds: float
-    frames_per_second: float  # target frames regressed per second of training
+    frames_per_second: float  # target frames regressed per second of training, all seeds together
     device: str
-    losses: list[float]  # training MSE (normalised units) of each update
-    # (update, held-out mse at h = 1, mean over h = 1..n, the same two for copying the last frame),
-    # CURVE_POINTS times during training on CURVE_STARTS held-out start states; empty without held-out data.
+    threads: int  # intra-op threads it trained with
+    losses: list[list[float]]  # training MSE (normalised units) of each update, one column per seed
+    # Rows (update, seed, held-out mse at h = 1, mean over h = 1..n, the same two for copying the last
+    # frame), measured CURVE_POINTS times during training on CURVE_STARTS held-out start states.
     held_out: list[list[float]] = field(default_factory=list)
     loaded: bool = False  # True when read from a checkpoint instead of trained now
 
 
-CURVE_POINTS, CURVE_STARTS = 20, 64
+CURVE_POINTS, CURVE_STARTS = 12, 48
 
 
 @torch.no_grad()
-def _held_out_point(net: FrameNet, kind: str, data: FrameDataset, starts: torch.Tensor,
-                    device: torch.device) -> list[float]:
+def _held_out_point(model: FrameEnsemble, kind: str, data: FrameDataset, starts: torch.Tensor,
+                    device: torch.device) -> list[list[float]]:
     frames, actions, targets = (t.to(device) for t in data.batch(starts))
     truth = targets.float() / 255.0
-    net.eval()
-    pred = predictions({kind: net}, frames, actions)
-    net.train()
-    mse = {k: ((v - truth) ** 2).flatten(2).mean(-1) for k, v in pred.items()}  # (B, n)
-    return [float(mse[kind][:, 0].mean()), float(mse[kind].mean()), float(mse[REFERENCE][:, 0].mean()),
-            float(mse[REFERENCE].mean())]
+    model.eval()
+    pred = predictions({kind: model}, _for_members(frames, model), _for_members(actions, model))
+    model.train()
+    mse = {k: ((v - truth) ** 2).flatten(3).mean(-1) for k, v in pred.items()}  # (S, B, n)
+    return [[seed, float(mse[kind][s, :, 0].mean()), float(mse[kind][s].mean()),
+             float(mse[REFERENCE][s, :, 0].mean()), float(mse[REFERENCE][s].mean())]
+            for s, seed in enumerate(model.seeds)]
+
+
+def _for_members(x: torch.Tensor, model: FrameEnsemble) -> torch.Tensor:
+    """The same inputs for every member of ``model``: a leading member dimension (a view, no copy)."""
+    return x.expand(len(model), *x.shape)
 
 
 def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool = True,
-          checkpoint: str | Path | None = None, held_out: FrameDataset | None = None
-          ) -> tuple[FrameNet, TrainResult]:
-    """Train the ``one_step`` or ``multi_step`` model on ``data`` by mean squared error.
+          checkpoint: str | Path | None = None, held_out: FrameDataset | None = None,
+          seeds: list[int] | None = None) -> tuple[FrameEnsemble, TrainResult]:
+    """Train the ``one_step`` or ``multi_step`` model, one member per seed (``seeds``, else
+    :func:`model_seeds`), by mean squared error.
 
-    Both models do ``p.train_steps`` Adam updates at ``p.lr`` on B·n start states each (B =
-    ``p.batch_size``), one target frame per start state, so each update costs the same and sees as
-    many distinct states. The one-step model's target is always the next frame (the paper's
-    baseline: 1-step transitions only). The multi-step model's horizons are dealt round-robin,
-    l = 1..n, so every batch holds every horizon B times and its loss weighs them equally.
-    With ``held_out``, the held-out error at every horizon is measured ``CURVE_POINTS`` times during
-    training (its time is not counted in the throughput). A checkpoint made with the same parameters
-    is loaded instead unless ``p.retrain``.
+    Both models do ``p.train_steps`` Adam updates at ``p.lr`` on B·n start states per seed each
+    (B = ``p.batch_size``), one target frame per start state, so each update costs the same and
+    sees as many distinct states. The one-step model's target is always the next frame (the
+    paper's baseline: 1-step transitions only). The multi-step model's horizons are dealt
+    round-robin, l = 1..n, so every batch holds every horizon B times and its loss weighs them
+    equally. Each seed draws its own start states from its own counter-based stream and its loss
+    is its own mean, so a member trains exactly as it would alone (Adam is elementwise).
+    With ``held_out``, the held-out error at every horizon is measured ``CURVE_POINTS`` times
+    during training (its time is not counted in the throughput). A checkpoint made with the same
+    parameters is loaded instead unless ``p.retrain``.
     """
     cfg = model_config(kind, p, data.frame_shape)
+    seeds = model_seeds(p) if seeds is None else [int(s) for s in seeds]
     n = p.max_horizon
     batch_starts = p.batch_size * n
     horizon = torch.ones(batch_starts, dtype=torch.long) if kind == "one_step" else \
         torch.arange(batch_starts) % n + 1
-    key = {"kind": kind, "config": asdict(cfg), "delta_out_scale": DELTA_OUT_SCALE, "data": data.source,
+    width = int(horizon.max())
+    key = {"kind": kind, "config": asdict(cfg), "architecture": ARCHITECTURE, "delta_out_scale": DELTA_OUT_SCALE,
+           "data": data.source,
            "episodes": data.episodes, "steps": p.train_steps, "batch_starts": batch_starts,
-           "horizons": horizon.tolist(), "lr": p.lr, "seed": p.seed,
+           "horizons": horizon.tolist(), "lr": p.lr, "seeds": seeds,
            "held_out": None if held_out is None else [held_out.episodes, CURVE_POINTS, CURVE_STARTS]}
     path = Path(checkpoint) if checkpoint is not None else Path(p.output_dir) / "checkpoints" / f"{kind}.pt"
     if path.exists() and not p.retrain:
         saved = torch.load(path, map_location=device, weights_only=True)
         if saved["key"] == _jsonable(key):
-            net = FrameNet(cfg).to(device)
-            net.load_state_dict(saved["state"])
-            return net, TrainResult(**dict(saved["result"], loaded=True))
+            model = FrameEnsemble(cfg, seeds).to(device)
+            model.load_state_dict(saved["state"])
+            return model.eval(), TrainResult(**dict(saved["result"], loaded=True))
 
-    torch.manual_seed(p.seed)  # the same seed for both: the shared layers start identical
-    net = FrameNet(cfg, data.mean_frame()).to(device)
-    opt = torch.optim.Adam(net.parameters(), lr=p.lr)
-    gen = torch.Generator().manual_seed(p.seed + 1)
+    # The same seeds for both kinds: member i of each starts from the same shared-layer weights.
+    model = FrameEnsemble(cfg, seeds, data.mean_frame()).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=p.lr)
+    streams = RunStreams(seeds)
+    S, rows = len(seeds), torch.arange(len(seeds) * batch_starts)
     horizon_dev = horizon.to(device)
-    losses = torch.zeros(p.train_steps, device=device)  # read back every 100 updates, not every one
+    pixels = math.prod(data.frame_shape)
+    losses = torch.zeros(p.train_steps, S, device=device)  # read back every 100 updates, not every one
     curve, curve_seconds = [], 0.0
-    every = max(1, p.train_steps // CURVE_POINTS)
+    curve_at = {round(p.train_steps * (i + 1) / CURVE_POINTS) for i in range(CURVE_POINTS)}  # ends at the last
     curve_starts = eval_starts(held_out, CURVE_STARTS) if held_out is not None else None
     if device.type == "cuda":
         torch.cuda.synchronize()
     start = time.perf_counter()
-    bar = tqdm.tqdm(range(p.train_steps), desc=f"training {kind}", unit="update", disable=not progress,
-                    mininterval=2.0)
+    bar = tqdm.tqdm(range(p.train_steps), desc=f"training {kind} ({S} seeds)", unit="update",
+                    disable=not progress, mininterval=10.0)
     for step in bar:
-        idx = data.starts[torch.randint(len(data.starts), (batch_starts,), generator=gen)]
-        frames, actions, targets = data.batch(idx, int(horizon.max()))
-        target = targets[torch.arange(batch_starts), horizon - 1]
-        frames, actions, target = (t.to(device, non_blocking=True) for t in (frames, actions, target))
-        loss = F.mse_loss(net.at(net.normalise(frames), actions, horizon_dev), net.normalise(target))
+        idx = data.starts[streams.bits("breakout-batch", step, shape=(batch_starts,)) % len(data.starts)]
+        frames, actions, targets = data.batch(idx.flatten(), width)
+        target = targets[rows, horizon.repeat(S) - 1]
+        frames, actions, target = (t.to(device, non_blocking=True).view(S, batch_starts, *t.shape[1:])
+                                   for t in (frames, actions, target))
+        pred = model(model.normalise(frames), actions, horizon_dev)
+        # Oh et al.'s loss: squared error summed over a frame's pixels, here averaged over the start
+        # states, each member its own. Not the per-pixel mean: its gradients are 1/pixels as large and
+        # sit at Adam's epsilon (1e-8), which then damps the update of every deep layer.
+        per_seed = (pred - model.normalise(target)).square().flatten(2).sum(-1).mean(-1)
         opt.zero_grad(set_to_none=True)
-        loss.backward()
+        per_seed.sum().backward()
         opt.step()
-        losses[step] = loss.detach()
+        losses[step] = per_seed.detach() / pixels  # logged per pixel, comparable with the held-out error
         if step % 100 == 99:
             bar.set_postfix(mse=f"{losses[step - 99:step + 1].mean().item():.5f}", refresh=False)
-        if curve_starts is not None and (step + 1) % every == 0:
+        if curve_starts is not None and step + 1 in curve_at:
             t0 = time.perf_counter()
-            curve.append([step + 1, *_held_out_point(net, kind, held_out, curve_starts, device)])
+            curve += [[step + 1, *row] for row in _held_out_point(model, kind, held_out, curve_starts, device)]
             curve_seconds += time.perf_counter() - t0
     if device.type == "cuda":
         torch.cuda.synchronize()
     seconds = time.perf_counter() - start - curve_seconds
-    result = TrainResult(kind=kind, steps=p.train_steps, batch_starts=batch_starts, target_frames=batch_starts,
-                         seconds=seconds, frames_per_second=p.train_steps * batch_starts / seconds,
-                         device=str(device), losses=losses.cpu().tolist(), held_out=curve)
-    net.eval()
-    save_torch({"key": _jsonable(key), "state": net.state_dict(), "result": asdict(result)}, path)
-    return net, result
+    result = TrainResult(kind=kind, seeds=seeds, steps=p.train_steps, batch_starts=batch_starts,
+                         target_frames=batch_starts, seconds=seconds,
+                         frames_per_second=p.train_steps * batch_starts * S / seconds, device=str(device),
+                         threads=torch.get_num_threads(), losses=losses.cpu().tolist(), held_out=curve)
+    model.eval()
+    save_torch({"key": _jsonable(key), "state": model.state_dict(), "result": asdict(result)}, path)
+    return model, result
 
 
 def _jsonable(obj: Any) -> Any:
@@ -166,12 +196,12 @@ def _jsonable(obj: Any) -> Any:
 
 
 def throughput_table(results: Mapping[str, TrainResult]) -> pd.DataFrame:
-    """One row per model: updates, target frames per update, seconds, frames/s, device."""
-    return pd.DataFrame([{"model": r.kind, "updates": r.steps, "start_states_per_update": r.batch_starts,
-                          "target_frames_per_update": r.target_frames, "seconds": round(r.seconds, 1),
+    """One row per model: seeds, updates, target frames per update and seed, seconds, frames/s (all
+    seeds together), device and threads."""
+    return pd.DataFrame([{"model": r.kind, "seeds": len(r.seeds), "updates": r.steps,
+                          "target_frames_per_update_and_seed": r.target_frames, "seconds": round(r.seconds, 1),
                           "frames_per_second": round(r.frames_per_second, 1), "device": r.device,
-                          "final_train_mse": float(np.mean(r.losses[-max(1, r.steps // 20):])),
-                          "from_checkpoint": r.loaded} for r in results.values()])
+                          "threads": r.threads, "from_checkpoint": r.loaded} for r in results.values()])
 
 
 # --------------------------------------------------------------------------------------------
@@ -184,99 +214,155 @@ def eval_starts(data: FrameDataset, count: int) -> torch.Tensor:
 
 
 @torch.no_grad()
-def predictions(nets: Mapping[str, FrameNet], frames: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Each model's predictions (B, n, C, H, W) in pixels for the executed action sequence."""
-    out = {}
-    for kind, net in nets.items():
-        out[kind] = rollout(net, frames, actions) if net.cfg.horizons == 1 else predict_multi(net, frames, actions)
-    out[REFERENCE] = (frames[:, -1:].float() / 255.0).expand(-1, actions.shape[1], -1, -1, -1)
+def predictions(models: Mapping[str, FrameEnsemble], frames: torch.Tensor, actions: torch.Tensor
+                ) -> dict[str, torch.Tensor]:
+    """Each model's predictions (S, B, n, C, H, W) in pixels for the executed action sequence, from
+    frames (S, B, k, C, H, W) and actions (S, B, n); the reference "copy last frame" likewise."""
+    out = {kind: rollout(m, frames, actions) if m.cfg.horizons == 1 else predict_multi(m, frames, actions)
+           for kind, m in models.items()}
+    out[REFERENCE] = (frames[..., -1:, :, :, :].float() / 255.0).expand(*actions.shape, *frames.shape[-3:])
     return out
 
 
 @torch.no_grad()
-def evaluate(nets: Mapping[str, FrameNet], data: FrameDataset, starts: torch.Tensor, device: torch.device,
+def evaluate(models: Mapping[str, FrameEnsemble], data: FrameDataset, starts: torch.Tensor, device: torch.device,
              batch: int = 64, progress: bool = True) -> pd.DataFrame:
-    """Per-sample held-out error: one row per (model, start, horizon): mse per pixel in [0, 1]², and
-    where the prediction puts the paddle and the ball against the true frame
-    (``breakout_objects.position_errors``: native pixels)."""
-    for net in nets.values():
-        net.eval()
+    """Per-sample held-out error: one row per (seed, model, start, horizon): mse per pixel in [0, 1]²,
+    and where the prediction puts the paddle and the ball against the true frame
+    (``breakout_objects.position_errors``: native pixels). Every seed is evaluated on the same start
+    states; copying the last frame does not depend on the seed and is computed once, then listed under
+    every seed."""
+    for m in models.values():
+        m.eval()
+    seeds = next(iter(models.values())).seeds
     rows = []
     n = data.horizon
     for chunk in tqdm.tqdm(starts.split(batch), desc="evaluating", unit="batch", disable=not progress):
         frames, actions, targets = (t.to(device) for t in data.batch(chunk))
-        truth = targets.float() / 255.0
-        true_np = truth.cpu().numpy()
-        for kind, pred in predictions(nets, frames, actions).items():
-            mse = ((pred - truth) ** 2).flatten(2).mean(-1).cpu().numpy()  # (B, n)
-            pred_np = pred.cpu().numpy()
-            for l in range(n):
-                objects = position_errors(pred_np[:, l], true_np[:, l])
-                rows.append(pd.DataFrame({"model": kind, "start": chunk.numpy(),
-                                          "episode": data.episode[chunk].numpy(), "horizon": l + 1,
-                                          "mse": mse[:, l], **objects}))
+        truth = (targets.float() / 255.0).cpu().numpy()
+        S = len(seeds)
+        pred = predictions(models, frames.expand(S, *frames.shape), actions.expand(S, *actions.shape))
+        pred[REFERENCE] = pred[REFERENCE][:1]
+        for kind, p_kind in pred.items():
+            p_np = p_kind.cpu().numpy()
+            # float64, as the CSV that the report reads back holds: the notebook's claims and the report's
+            # then start from the same numbers.
+            mse = ((p_np - truth) ** 2).reshape(*p_np.shape[:3], -1).mean(-1, dtype=np.float64)  # (S, B, n)
+            for s in range(len(p_np)):
+                for l in range(n):
+                    objects = position_errors(p_np[s, :, l], truth[:, l])
+                    for seed in (seeds if kind == REFERENCE else [seeds[s]]):
+                        rows.append(pd.DataFrame({"seed": seed, "model": kind, "start": chunk.numpy(),
+                                                  "episode": data.episode[chunk].numpy(), "horizon": l + 1,
+                                                  "mse": mse[s, :, l], **objects}))
     return pd.concat(rows, ignore_index=True)
 
 
-def summarise(samples: pd.DataFrame) -> pd.DataFrame:
-    """Per (model, horizon): mean mse over held-out samples, its standard error, the count."""
-    g = samples.groupby(["model", "horizon"], sort=False)["mse"]
-    out = g.agg(mse="mean", sem="sem", count="count").reset_index()
-    order = {m: i for i, m in enumerate((*MODELS, REFERENCE))}
-    return out.sort_values(["model", "horizon"], key=lambda c: c.map(order) if c.name == "model" else c,
-                           ignore_index=True)
+METRICS = ("mse", "paddle_error", "ball_error", "ball_found_rate")  # the per-episode columns of episode_errors
 
 
 def episode_errors(samples: pd.DataFrame) -> pd.DataFrame:
-    """Per held-out episode, model and horizon, over the episode's start states: the mean pixel error,
-    the mean paddle error, the fraction of the true frames showing a ball in which the prediction shows
-    it too (``ball_found_rate``), and the mean ball error where it does. Start states of one episode
-    share its frames, so the claims resample episodes, not start states."""
-    g = samples.groupby(["episode", "model", "horizon"])
+    """Per seed, held-out episode, model and horizon, over the episode's start states: the mean pixel
+    error, the mean paddle error, the fraction of the true frames showing a ball in which the
+    prediction shows it too (``ball_found_rate``), and the mean ball error where it does. Start states
+    of one episode share its frames, so the claims resample episodes, not start states."""
+    g = samples.groupby(["seed", "episode", "model", "horizon"])
     out = g[["mse", "paddle_error", "ball_error"]].mean()
     out["ball_found_rate"] = g["ball_found"].sum() / g["ball_in_true"].sum().replace(0, np.nan)
     return out.reset_index()
 
 
+def seed_means(episodes: pd.DataFrame) -> pd.DataFrame:
+    """``episode_errors`` averaged over the seeds: one row per (episode, model, horizon), the unit the
+    intervals resample (every seed is evaluated on the same held-out episodes)."""
+    return episodes.groupby(["episode", "model", "horizon"])[list(METRICS)].mean().reset_index()
+
+
+def _model_order(df: pd.DataFrame) -> pd.DataFrame:
+    order = {m: i for i, m in enumerate((*MODELS, REFERENCE))}
+    return df.sort_values(["model", "horizon"], key=lambda c: c.map(order) if c.name == "model" else c,
+                          ignore_index=True)
+
+
+def summarise(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per (model, horizon): held-out mse per pixel, the mean over held-out episodes of its mean over
+    seeds, with a 95% bootstrap interval over episodes (``runs`` = episodes, ``seeds`` = seeds)."""
+    out = interval_table(seed_means(episodes), ["model", "horizon"], "mse", resamples=CURVE_RESAMPLES)
+    return _model_order(out.assign(seeds=episodes["seed"].nunique()))
+
+
 def object_summary(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Per (model, horizon) and object metric: the mean over held-out episodes with a 95% bootstrap
-    interval over episodes (``runs`` = episodes)."""
-    long = episodes.melt(id_vars=["episode", "model", "horizon"],
-                         value_vars=["paddle_error", "ball_found_rate", "ball_error"], var_name="metric")
-    return interval_table(long, ["metric", "model", "horizon"], "value", resamples=CURVE_RESAMPLES)
+    """Per (model, horizon) and object metric: the mean over held-out episodes of the seeds' mean,
+    with a 95% bootstrap interval over episodes (``runs`` = episodes, ``seeds`` = seeds)."""
+    long = seed_means(episodes).melt(id_vars=["episode", "model", "horizon"],
+                                     value_vars=["paddle_error", "ball_found_rate", "ball_error"], var_name="metric")
+    out = interval_table(long, ["metric", "model", "horizon"], "value", resamples=CURVE_RESAMPLES)
+    return out.assign(seeds=episodes["seed"].nunique())
 
 
-def training_summary(results: Mapping[str, TrainResult]) -> str:
-    """A sentence per model on its training error: first 10% against last 5% of the updates."""
-    lines = []
+def training_summary(results: Mapping[str, TrainResult]) -> pd.DataFrame:
+    """Per model and seed: training error over the first 10% and the last 5% of the updates, and the
+    held-out error at h = 1 relative to copying the last frame at the first and the last curve point."""
+    rows = []
     for kind, r in results.items():
-        first = float(np.mean(r.losses[:max(1, r.steps // 10)]))
-        last = float(np.mean(r.losses[-max(1, r.steps // 20):]))
-        lines.append(f"{kind}: training MSE {first:.3g} (first 10% of updates) -> {last:.3g} (last 5%).")
-    return "\n".join(lines)
+        losses = np.asarray(r.losses)
+        curve = pd.DataFrame(r.held_out, columns=["update", "seed", "h1", "mean", "ref_h1", "ref_mean"])
+        for s, seed in enumerate(r.seeds):
+            c = curve[curve["seed"] == seed]
+            rows.append({"model": kind, "seed": seed,
+                         "train_mse_first_10pc": losses[:max(1, r.steps // 10), s].mean(),
+                         "train_mse_last_5pc": losses[-max(1, r.steps // 20):, s].mean(),
+                         "held_out_h1_vs_copy_first": (c["h1"] / c["ref_h1"]).iloc[0] if len(c) else np.nan,
+                         "held_out_h1_vs_copy_last": (c["h1"] / c["ref_h1"]).iloc[-1] if len(c) else np.nan})
+    return pd.DataFrame(rows)
 
 
 TRAINED = 0.5  # a model is trained when its held-out error at h = 1 is at most half of copying the last frame
 
 
-def trained_check(summary: pd.DataFrame) -> str:
-    """Plainly, per model: its held-out error at h = 1 against copying the last frame, and whether it
-    reaches ``TRAINED`` (at most half of it); a model that does not has learned little of the dynamics,
-    and a comparison with it says little about compounding errors."""
-    at1 = summary[summary["horizon"] == 1].set_index("model")["mse"]
+def trained_table(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per model and seed: held-out error at h = 1 (mean over episodes) over copying the last frame's,
+    and whether it reaches ``TRAINED`` (at most half of it)."""
+    at1 = episodes[episodes["horizon"] == 1].groupby(["seed", "model"])["mse"].mean().unstack()
+    rows = [{"model": kind, "seed": seed, "h1_vs_copy_last": at1.loc[seed, kind] / at1.loc[seed, REFERENCE]}
+            for kind in MODELS for seed in at1.index]
+    out = pd.DataFrame(rows)
+    return out.assign(trained=out["h1_vs_copy_last"] <= TRAINED)
+
+
+def trained_check(episodes: pd.DataFrame) -> str:
+    """Plainly, per model: on how many seeds its held-out error at h = 1 is at most ``TRAINED`` times
+    copying the last frame's; a model that is not has learned little of the dynamics, and a
+    comparison with it says little about compounding errors."""
+    table = trained_table(episodes)
     lines = []
-    for kind in MODELS:
-        ratio = at1[kind] / at1[REFERENCE]
-        verdict = ("trained (at most half)" if ratio <= TRAINED else
-                   "NOT trained at this preset: above half, so this preset cannot test the paper's claim about it")
-        lines.append(f"{kind}: held-out error at h = 1 is {ratio:.2f} x copying the last frame: {verdict}.")
+    for kind, g in table.groupby("model", sort=False):
+        ratios = ", ".join(f"{r:.2f}" for r in g["h1_vs_copy_last"])
+        k, n = int(g["trained"].sum()), len(g)
+        verdict = ("trained on every seed" if k == n else
+                   f"NOT trained on {n - k} of {n} seeds at this preset (above {TRAINED} x): its claims are weak evidence")
+        lines.append(f"{kind}: held-out error at h = 1 is {ratios} x copying the last frame (seeds "
+                     f"{', '.join(str(s) for s in g['seed'])}): {verdict}.")
     return "\n".join(lines)
 
 
+def claims_by_seed(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Each Breakout claim evaluated on each seed alone (its estimate and verdict), beside the claim on
+    all seeds: whether a verdict rests on every seed or on their average."""
+    rows = []
+    for seed, g in [("all", episodes), *episodes.groupby("seed")]:
+        table = claims.evaluate("03_breakout", {"episode_errors": g})
+        rows += [{"claim_id": r.claim_id, "seed": seed, "estimate": r.estimate, "verdict": r.verdict}
+                 for r in table.itertuples()]
+    wide = pd.DataFrame(rows).pivot(index="claim_id", columns="seed", values=["estimate", "verdict"])
+    return wide.reindex(columns=["all", *sorted(episodes["seed"].unique())], level=1)
+
+
 @torch.no_grad()
-def examples(nets: Mapping[str, FrameNet], data: FrameDataset, starts: torch.Tensor, rows: int, horizon: int,
-             device: torch.device, seed: int) -> dict[str, Any]:
-    """Example rows for Fig. 6: input frame, true frame h steps on, both models' h-step predictions.
+def examples(models: Mapping[str, FrameEnsemble], data: FrameDataset, starts: torch.Tensor, rows: int,
+             horizon: int, device: torch.device, seed: int, member: int = 0) -> dict[str, Any]:
+    """Example rows for Fig. 6: input frame, true frame h steps on, both models' h-step predictions by
+    the models of seed number ``member``.
 
     Drawn at random (seeded) among the evaluated start states whose frame h steps on has the
     ball in play, so each row shows a ball to predict.
@@ -287,21 +373,36 @@ def examples(nets: Mapping[str, FrameNet], data: FrameDataset, starts: torch.Ten
     pick = pool[torch.from_numpy(np.sort(np.random.default_rng([seed, 6]).choice(len(pool), min(rows, len(pool)),
                                                                                  replace=False)))]
     frames, actions, targets = (t.to(device) for t in data.batch(pick, horizon))
-    preds = predictions(nets, frames, actions)
+    S = len(next(iter(models.values())))
+    preds = predictions(models, frames.expand(S, *frames.shape), actions.expand(S, *actions.shape))
     to_np = lambda x: x.cpu().numpy()  # noqa: E731
-    return {"start": to_np(pick), "horizon": horizon, "input": to_np(frames[:, -1].float() / 255.0),
-            "true": to_np(targets[:, -1].float() / 255.0),
-            **{kind: to_np(preds[kind][:, -1]) for kind in MODELS}}
+    return {"start": to_np(pick), "horizon": horizon, "seed": next(iter(models.values())).seeds[member],
+            "input": to_np(frames[:, -1].float() / 255.0), "true": to_np(targets[:, -1].float() / 255.0),
+            **{kind: to_np(preds[kind][member, :, -1]) for kind in MODELS}}
 
 
 def train_both(data: FrameDataset, p, device: torch.device, progress: bool = True,
-               held_out: FrameDataset | None = None) -> tuple[dict[str, FrameNet], dict[str, TrainResult]]:
+               held_out: FrameDataset | None = None) -> tuple[dict[str, FrameEnsemble], dict[str, TrainResult]]:
     """Train (or load) the one-step and the multi-step model under the same budget, each with its
-    held-out learning curve when ``held_out`` is given."""
-    nets, results = {}, {}
-    for kind in MODELS:
-        nets[kind], results[kind] = train(kind, data, p, device, progress=progress, held_out=held_out)
-    return nets, results
+    held-out learning curve when ``held_out`` is given.
+
+    On the CPU with T >= 2 intra-op threads the two kinds train side by side in two threads with
+    T // 2 intra-op threads each: on the 2-core machine that does 1.3x the work per second of one
+    after the other with both threads (3 seeds, 64x64 frames), because these small convolutions
+    use a second thread poorly. Each kind's numbers depend only on its own seeds and thread count.
+    """
+    kinds = list(MODELS)
+    threads = torch.get_num_threads()
+    if device.type != "cpu" or threads < 2:
+        out = {kind: train(kind, data, p, device, progress=progress, held_out=held_out) for kind in kinds}
+    else:
+        def one(kind: str):
+            with torch_threads(threads // 2):  # a thread's own intra-op setting, then the process's again
+                return train(kind, data, p, device, progress=progress, held_out=held_out)
+        with torch_threads(threads // 2), ThreadPoolExecutor(len(kinds)) as pool:
+            futures = {kind: pool.submit(one, kind) for kind in kinds}
+            out = {kind: f.result() for kind, f in futures.items()}
+    return {k: v[0] for k, v in out.items()}, {k: v[1] for k, v in out.items()}
 
 
 def size_table(p, paper: Mapping[str, Any]) -> pd.DataFrame:
@@ -349,6 +450,7 @@ SPEC = NotebookSpec(
                                    "batch_size x max_horizon (paper: 4)", minimum=1),
         Param("lr", "float", "Adam step size, the same for both models (paper: 1e-4)", minimum=0),
         Param("train_steps", "int", "updates per model, the same for both", minimum=1),
+        Param("seeds", "int", "models trained per kind, one per seed, in lockstep", minimum=1),
         Param("eval_starts", "int", "held-out start states evaluated (evenly spaced)", minimum=1),
         Param("random_episodes", "int", "episodes of the random policy and controller scored", minimum=1),
         Param("example_rows", "int", "example rows in the Fig. 6 panel", minimum=1),
@@ -360,19 +462,19 @@ SPEC = NotebookSpec(
         "smoke": dict(seed=0, episodes=2, test_episodes=1, max_episode_steps=120, epsilon=0.05,
                       frame_skip=4, sticky_prob=0.0, frame_size="32x32", grayscale=True, history=4,
                       max_horizon=4, target="delta", residual_blocks=3, unit_size=8, latent_size=64,
-                      final_conv_size=8, batch_size=1, lr=5e-4, train_steps=20, eval_starts=24,
+                      final_conv_size=8, batch_size=1, lr=5e-4, train_steps=20, seeds=2, eval_starts=24,
                       random_episodes=2, example_rows=2, device="auto", retrain=False, rebuild_data=False),
         "quick": dict(seed=0, episodes=10, test_episodes=4, max_episode_steps=2000, epsilon=0.05,
                       frame_skip=4, sticky_prob=0.0, frame_size="64x64", grayscale=True, history=4,
                       max_horizon=10, target="delta", residual_blocks=3, unit_size=16, latent_size=512,
-                      final_conv_size=8, batch_size=1, lr=5e-4, train_steps=5000, eval_starts=400,
+                      final_conv_size=8, batch_size=1, lr=1e-3, train_steps=2000, seeds=3, eval_starts=400,
                       random_episodes=10, example_rows=2, device="auto", retrain=False, rebuild_data=False),
         "paper": dict(seed=0, episodes=100, test_episodes=10, max_episode_steps=None, epsilon=0.05,
                       frame_skip=4, sticky_prob=0.0, frame_size="210x160", grayscale=False, history=4,
                       max_horizon=10, target="absolute", residual_blocks=_A.down_sampling_residual_blocks,
                       unit_size=_A.residual_unit_size, latent_size=_A.latent_size,
                       final_conv_size=_A.final_conv_size, batch_size=_A.batch_size, lr=_A.adam_lr,
-                      train_steps=200_000, eval_starts=5000, random_episodes=30, example_rows=2,
+                      train_steps=200_000, seeds=3, eval_starts=5000, random_episodes=30, example_rows=2,
                       device="auto", retrain=False, rebuild_data=False),
     },
 )

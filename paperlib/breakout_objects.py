@@ -92,6 +92,6 @@ def position_errors(predicted: np.ndarray, true: np.ndarray) -> pd.DataFrame:
     p, t = locate(predicted), locate(true)
     both = p["ball_found"] & t["ball_found"]
     dist = np.hypot(p["ball_x"] - t["ball_x"], p["ball_y"] - t["ball_y"])
-    return pd.DataFrame({"paddle_error": (p["paddle_x"] - t["paddle_x"]).abs(),
+    return pd.DataFrame({"paddle_error": (p["paddle_x"] - t["paddle_x"]).abs().astype(np.float64),
                          "ball_in_true": t["ball_found"], "ball_found": both,
                          "ball_error": dist.where(both)})

@@ -361,7 +361,7 @@ PLANNING = (
 
 
 # --------------------------------------------------------------------------------------------
-# 03_breakout: per held-out episode mean error ("episode_errors": episode, model, horizon, mse).
+# 03_breakout: per seed and held-out episode mean errors ("episode_errors": seed, episode, model, horizon, ...).
 # --------------------------------------------------------------------------------------------
 BREAKOUT_ENV = "ALE/Breakout-v5"
 EARLY = [1, 2, 3]  # "performs well for the first 3 time steps"
@@ -411,10 +411,14 @@ def _breakout_claim(claim_id: str, description: str, statistic: str,
             return {BREAKOUT_ENV: Sample(np.array([]), f"needs long horizons beyond h = {max(EARLY)}; n = {n}")}
         if value not in e:
             return {BREAKOUT_ENV: Sample(np.array([]), f"no column {value!r} in the summary")}
-        wide = e.pivot_table(index="episode", columns=["model", "horizon"], values=value, dropna=False)
+        # The statistic per (seed, episode), then its mean over the seeds: one value per held-out episode.
+        keys = ["seed", "episode"] if "seed" in e else ["episode"]
+        wide = e.pivot_table(index=keys, columns=["model", "horizon"], values=value, dropna=False)
         lift = np.log if value == "mse" else np.asarray
         values = per_episode(lambda model, hs: lift(wide[model][hs].to_numpy()).mean(1), n)
-        return {BREAKOUT_ENV: Sample(values, f"n = {n}; long horizons {n // 2 + 1}..{n}")}
+        values = pd.Series(values, index=wide.index).groupby(level="episode").mean().to_numpy()
+        seeds = e["seed"].nunique() if "seed" in e else 1
+        return {BREAKOUT_ENV: Sample(values, f"n = {n}; long horizons {n // 2 + 1}..{n}; mean over {seeds} seed(s)")}
 
     return Claim(f"breakout.{claim_id}", "03_breakout", paper, description, statistic,
                  "held-out episode", ">", measure, reads=("episode_errors",), scope="held-out episodes")

@@ -2,9 +2,10 @@
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 PRESETS: tuple[str, ...] = ("smoke", "quick", "paper")
 DEFAULT_PRESET = "quick"
@@ -285,3 +286,17 @@ def resolve(spec: NotebookSpec, given: Mapping[str, Any]) -> Params:
     out = values["output_dir"]
     values["output_dir"] = str(Path(out) if out else output_root() / preset / spec.name)
     return Params(spec.name, values)
+
+
+@contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run a block with ``n`` intra-op threads (None: torch's own setting), then restore it."""
+    import torch  # here, so that reading a config never imports torch
+
+    before = torch.get_num_threads()
+    if n is not None:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)

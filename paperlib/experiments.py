@@ -6,9 +6,8 @@ and R sets of model weights, trained in lockstep, one episode at a time.
 from __future__ import annotations
 
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
-from typing import Any, Iterator, Sequence
+from typing import Any, Sequence
 
 import pandas as pd
 import torch
@@ -16,10 +15,10 @@ from tqdm import tqdm
 
 from .agent import MeanActorCritic, TargetFn
 from .buffers import PopulationBuffer
-from .config import APPENDIX, CONTROL_ENV_IDS, TARGETS, ControlHyperparams, NotebookSpec, Param
+from .config import APPENDIX, CONTROL_ENV_IDS, TARGETS, ControlHyperparams, NotebookSpec, Param, torch_threads
 from .envs import EnvPopulation, Episodes, check_env_id
 from .models import MultiStepModel, OneStepModel
-from .rng import RunStreams
+from .rng import RunStreams, run_seeds
 from .rollout import HorizonErrors, prediction_errors
 
 # Critic step size per domain, "tuned from the list" of the appendix (config.APPENDIX) by
@@ -41,23 +40,6 @@ TUNING_SEED = 9  # base seed of every tuning run; reported runs never use it
 # One thread is never the catastrophic case, makes a run's numbers independent of the machine's
 # core count, and leaves the other cores to other runs (one single-threaded process per core).
 CONTROL_THREADS = 1
-
-
-@contextmanager
-def torch_threads(n: int | None) -> Iterator[None]:
-    """Run a block with ``n`` intra-op threads (None: torch's own setting), then restore it."""
-    before = torch.get_num_threads()
-    if n is not None:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
-def run_seeds(seed: int, runs: int) -> list[int]:
-    """Seeds of the runs of an experiment with base ``seed`` (disjoint across base seeds)."""
-    return [seed * 10_000 + r for r in range(runs)]
 
 
 @dataclass(frozen=True)

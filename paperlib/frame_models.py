@@ -1,4 +1,4 @@
-"""Action-conditional frame models after Oh et al. (2015): the one-step and multi-step networks and their rollouts."""
+"""Action-conditional frame models after Oh et al. (2015): the one-step and multi-step networks, an ensemble of seeds, rollouts."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from torch.func import functional_call, stack_module_state, vmap
 
 from .config import ATARI_APPENDIX, TARGETS, ParameterError
 
@@ -14,6 +15,7 @@ from .config import ATARI_APPENDIX, TARGETS, ParameterError
 # Architecture
 # --------------------------------------------------------------------------------------------
 DELTA_OUT_SCALE = 0.1  # the delta decoder's last layer: PyTorch's default init times this
+ARCHITECTURE = 2  # bumped when a change to the networks makes earlier checkpoints wrong (2: linear last up-block)
 
 
 @dataclass(frozen=True)
@@ -60,18 +62,23 @@ class DownBlock(nn.Module):
 
 
 class UpBlock(nn.Module):
-    """Residual block that doubles the resolution: a 3x3 deconv and a conv beside an upsampled 1x1."""
+    """Residual block that doubles the resolution: a 3x3 deconv and a conv beside an upsampled 1x1.
 
-    def __init__(self, c_in: int, c_out: int):
+    ``out_relu=False`` leaves the sum linear (the decoder's last block, which feeds the linear
+    output layer)."""
+
+    def __init__(self, c_in: int, c_out: int, out_relu: bool = True):
         super().__init__()
         self.deconv = nn.ConvTranspose2d(c_in, c_out, 3, stride=2, padding=1)
         self.conv = nn.Conv2d(c_out, c_out, 3, padding=1)
         self.skip = nn.Conv2d(c_in, c_out, 1)
+        self.out_relu = out_relu
 
     def forward(self, x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         main = self.conv(F.relu(self.deconv(x, output_size=size)))
         # A 1x1 conv commutes with nearest upsampling: apply it at the low resolution, 4x cheaper.
-        return F.relu(main + F.interpolate(self.skip(x), size=size, mode="nearest"))
+        out = main + F.interpolate(self.skip(x), size=size, mode="nearest")
+        return F.relu(out) if self.out_relu else out
 
 
 class Encoder(nn.Module):
@@ -99,7 +106,14 @@ class Decoder(nn.Module):
         self.unit = cfg.unit
         h, w = self.sizes[-1]
         self.fc = nn.Linear(cfg.latent, cfg.unit * h * w)
-        self.blocks = nn.ModuleList(UpBlock(cfg.unit, cfg.final_conv if i == cfg.blocks - 1 else cfg.unit)
+        # The last block has no output ReLU. With one, its few channels (final_conv) could all go
+        # silent on every input, and then no gradient reaches any layer: the model froze at
+        # "nothing moves" (tuning seeds, quick preset, step size 2e-3: on 2 of 3 seeds at most 0.5%
+        # of that block's units were ever positive on 64 training windows, and the encoder's
+        # gradient norm was at most 3e-10 against 1e-5 on the seed that learned). Its linear skip path now
+        # always passes gradient back; Oh et al.'s decoder likewise ends without a nonlinearity.
+        last = cfg.blocks - 1
+        self.blocks = nn.ModuleList(UpBlock(cfg.unit, cfg.final_conv if i == last else cfg.unit, out_relu=i < last)
                                     for i in range(cfg.blocks))
         self.out = nn.Conv2d(cfg.final_conv, cfg.frame_shape[0], 3, padding=1)  # no output nonlinearity
 
@@ -128,23 +142,28 @@ class ActionGate(nn.Module):
         self.action = nn.ModuleList(nn.Linear(l * cfg.n_actions, cfg.latent, bias=False)
                                     for l in range(1, cfg.horizons + 1))
 
+    def _action_weights(self, slots: int) -> torch.Tensor:
+        """Layers 1..n as one (n, latent, slots·A) tensor, layer l zero beyond its l slots.
+
+        The zeros add exactly nothing, so each horizon still sees only its own prefix, and one
+        tensor expression serves every horizon (no data-dependent indexing, so it runs under vmap).
+        """
+        width = slots * self.n_actions
+        return torch.stack([F.pad(layer.weight[:, :width], (0, width - min(width, layer.weight.shape[1])))
+                            for layer in self.action])
+
     def forward(self, h: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """h (B, latent), actions (B, L) -> (B, L, latent): one gated code per horizon l <= L."""
-        factors = self.enc(h)
-        onehot = F.one_hot(actions, self.n_actions).to(h.dtype)
-        out = [self.dec(factors * self.action[l - 1](onehot[:, :l].flatten(1)))
-               for l in range(1, actions.shape[1] + 1)]
-        return torch.stack(out, 1)
+        L = actions.shape[1]
+        onehot = F.one_hot(actions, self.n_actions).to(h.dtype).flatten(1)  # (B, L·A)
+        action_factors = torch.einsum("lkj,bj->blk", self._action_weights(L)[:L], onehot)
+        return self.dec(self.enc(h)[:, None] * action_factors)
 
     def at(self, h: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor) -> torch.Tensor:
         """Like forward, but one horizon per sample: sample i gets layer horizon[i] -> (B, latent)."""
-        factors = self.enc(h)
-        onehot = F.one_hot(actions, self.n_actions).to(h.dtype)
-        out = torch.empty_like(factors)
-        for l in horizon.unique().tolist():
-            rows = horizon == l
-            out[rows] = self.dec(factors[rows] * self.action[l - 1](onehot[rows, :l].flatten(1)))
-        return out
+        onehot = F.one_hot(actions, self.n_actions).to(h.dtype).flatten(1)
+        action_factors = torch.einsum("bkj,bj->bk", self._action_weights(actions.shape[1])[horizon - 1], onehot)
+        return self.dec(self.enc(h) * action_factors)
 
 
 class FrameNet(nn.Module):
@@ -174,20 +193,22 @@ class FrameNet(nn.Module):
                 self.decoder.out.weight.mul_(DELTA_OUT_SCALE)
             nn.init.zeros_(self.decoder.out.bias)
 
-    def forward(self, frames: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    def forward(self, frames: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor | None = None
+                ) -> torch.Tensor:
+        """Predictions l = 1..L steps ahead (B, L, C, H, W), normalised; with ``horizon`` (B,), only
+        the prediction horizon[i] steps ahead of sample i, (B, C, H, W) (what training regresses)."""
+        # ``horizon`` is not read back to check it (no host synchronisation per update): it indexes
+        # the action layers, and each must be at most actions.shape[1].
         if actions.shape[1] > self.cfg.horizons:
             raise ValueError(f"{actions.shape[1]} actions given to a model with {self.cfg.horizons} action layers")
-        B, k = frames.shape[:2]
-        z = self.gate(self.encoder(frames.flatten(1, 2)), actions)
-        out = self.decoder(z.flatten(0, 1)).view(B, actions.shape[1], *self.cfg.frame_shape)
-        return out + frames[:, -1:] if self.cfg.target == "delta" else out
-
-    def at(self, frames: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor) -> torch.Tensor:
-        """The prediction for horizon[i] steps ahead of sample i only, (B, C, H, W) (for training)."""
-        if int(horizon.max()) > self.cfg.horizons:
-            raise ValueError(f"horizon {int(horizon.max())} asked of a model with {self.cfg.horizons} action layers")
-        out = self.decoder(self.gate.at(self.encoder(frames.flatten(1, 2)), actions, horizon))
-        return out + frames[:, -1] if self.cfg.target == "delta" else out
+        h = self.encoder(frames.flatten(1, 2))
+        if horizon is None:
+            B, L = actions.shape
+            out = self.decoder(self.gate(h, actions).flatten(0, 1)).view(B, L, *self.cfg.frame_shape)
+            last = frames[:, -1:]
+        else:
+            out, last = self.decoder(self.gate.at(h, actions, horizon)), frames[:, -1]
+        return out + last if self.cfg.target == "delta" else out
 
     # Oh et al.: inputs and targets are pixels / 255 minus the per-pixel mean image.
     def normalise(self, frames_u8: torch.Tensor) -> torch.Tensor:
@@ -197,23 +218,77 @@ class FrameNet(nn.Module):
         return (y + self.mean).clamp(0.0, 1.0)
 
 
+class FrameEnsemble(nn.Module):
+    """Independent frame models of one config, one per seed, trained in lockstep.
+
+    The members' weights are stacked on a leading dimension (mbrl-lib's ensembles) and one
+    :class:`FrameNet` forward runs for all of them under ``torch.func.vmap``, so the seeds of an
+    experiment are a batch dimension. Member i is initialised exactly as ``FrameNet`` is after
+    ``torch.manual_seed(seeds[i])``; the caller's random state is left as it was. Inputs and
+    outputs carry the member dimension first: frames (S, B, k, C, H, W), actions (S, B, L).
+    """
+
+    def __init__(self, cfg: FrameModelConfig, seeds: list[int], mean_frame: torch.Tensor | None = None):
+        super().__init__()
+        if not seeds:
+            raise ParameterError("parameter 'seeds' = [] is not allowed: expected at least one seed")
+        self.cfg, self.seeds = cfg, [int(s) for s in seeds]
+        nets = []
+        for seed in self.seeds:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                nets.append(FrameNet(cfg, mean_frame))
+        params, _ = stack_module_state(nets)
+        self.names = list(params)
+        self.weights = nn.ParameterList(nn.Parameter(v.detach()) for v in params.values())
+        self.register_buffer("mean", nets[0].mean.clone())
+        self._template = [nets[0].to("meta")]  # a list: the template's (meta) weights are not this module's
+
+    def __len__(self) -> int:
+        return len(self.seeds)
+
+    def forward(self, frames: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor | None = None
+                ) -> torch.Tensor:
+        """:meth:`FrameNet.forward` for every member: frames (S, B, k, C, H, W) normalised, actions
+        (S, B, L) -> (S, B, L, C, H, W); with ``horizon`` (B,), shared by the members, (S, B, C, H, W)."""
+        template = self._template[0]
+
+        def one(weights, frames, actions):
+            return functional_call(template, dict(zip(self.names, weights)), (frames, actions, horizon))
+        return vmap(one)(tuple(self.weights), frames, actions)
+
+    normalise = FrameNet.normalise
+    to_pixels = FrameNet.to_pixels
+
+    def member(self, i: int) -> FrameNet:
+        """Member i as a plain :class:`FrameNet` (a copy of its weights)."""
+        net = FrameNet(self.cfg, self.mean.detach().cpu().clone())
+        net.load_state_dict({**{n: w[i].detach().cpu() for n, w in zip(self.names, self.weights)},
+                             "mean": net.mean})
+        return net.to(self.mean.device)
+
+
+FrameModel = FrameNet | FrameEnsemble
+
+
 @torch.no_grad()
-def predict_multi(net: FrameNet, frames_u8: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+def predict_multi(net: FrameModel, frames_u8: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
     """Multi-step predictions for l = 1..L in pixels [0, 1], straight from the start frames."""
     return net.to_pixels(net(net.normalise(frames_u8), actions))
 
 
 @torch.no_grad()
-def rollout(net: FrameNet, frames_u8: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+def rollout(net: FrameModel, frames_u8: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
     """One-step rollout: predict s_{t+1}, push it onto the frame stack, repeat (pixels [0, 1]).
 
     Each fed-back frame is clipped to the valid pixel range first, a free repair that can only
-    help the baseline.
+    help the baseline. Frames are (..., k, C, H, W) and actions (..., L): a FrameEnsemble's member
+    dimension passes through.
     """
     x = net.normalise(frames_u8)
     out = []
-    for i in range(actions.shape[1]):
-        pixels = net.to_pixels(net(x, actions[:, i:i + 1])[:, 0])
+    for i in range(actions.shape[-1]):
+        pixels = net.to_pixels(net(x, actions[..., i:i + 1])[..., 0, :, :, :])
         out.append(pixels)
-        x = torch.cat([x[:, 1:], (pixels - net.mean)[:, None]], 1)
-    return torch.stack(out, 1)
+        x = torch.cat([x[..., 1:, :, :, :], (pixels - net.mean).unsqueeze(-4)], -4)
+    return torch.stack(out, -4)

@@ -17,12 +17,13 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
-from .config import APPENDIX, CONTROL_ENV_IDS, ControlHyperparams, NotebookSpec, Param, Params, repo_root
+from .config import APPENDIX, CONTROL_ENV_IDS, ControlHyperparams, NotebookSpec, Param, Params, repo_root, torch_threads
 from .envs import Episodes, check_env_id
 from .experiments import (CONTROL_THREADS, JOB_EPISODES, TUNING_SEED, PopulationExperiment, domain_jobs,
-                          run_seeds, torch_threads, transition_kwargs)
+                          transition_kwargs)
 from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel
 from .planning import BOOTSTRAPS, CRITICS, MODEL_CRITICS, critic_target
+from .rng import run_seeds
 from .rollout import prediction_errors
 
 TUNING_HORIZON = 3  # the horizon n at which each model-based / n-step critic's step size is tuned

@@ -117,3 +117,8 @@ class RunStreams:
 
     def subset(self, runs: Sequence[int]) -> "RunStreams":
         return RunStreams(self.seeds[list(runs)].tolist())
+
+
+def run_seeds(seed: int, runs: int) -> list[int]:
+    """Seeds of the runs of an experiment with base ``seed`` (disjoint across base seeds)."""
+    return [seed * 10_000 + r for r in range(runs)]

@@ -82,7 +82,7 @@ def _net(horizons, seed=0):
 
 def test_multi_step_never_sees_its_own_or_future_frames(tiny_data):
     net = _net(horizons=4)
-    assert list(inspect.signature(net.forward).parameters) == ["frames", "actions"]
+    assert list(inspect.signature(net.forward).parameters) == ["frames", "actions", "horizon"]  # no frame but the start
     data = B.FrameDataset(tiny_data, [0], history=4, horizon=4)
     starts = data.starts[::8][:3]  # windows 8 apart: no start's future is another's input
     frames, actions, targets = data.batch(starts)
@@ -108,7 +108,7 @@ def test_training_path_matches_prediction_path():
     with torch.no_grad():
         x = net.normalise(frames)
         picked = net(x, actions)[torch.arange(8), horizon - 1]
-        assert torch.allclose(net.at(x, actions, horizon), picked, atol=1e-6)
+        assert torch.allclose(net(x, actions, horizon), picked, atol=1e-6)
 
 
 def test_one_step_rollout_feeds_back_its_predictions():
@@ -125,6 +125,53 @@ def test_one_step_rollout_feeds_back_its_predictions():
         second_other = net.to_pixels(net(other, actions[:, 1:2])[:, 0])
     assert torch.allclose(out[:, 0], first) and torch.allclose(out[:, 1], second)
     assert not torch.allclose(out[:, 1], second_other)
+
+
+def test_gate_is_one_linear_layer_per_horizon_on_its_action_prefix():
+    net = _net(horizons=4)
+    g = net.gate
+    h = torch.randn(5, 32)
+    actions = torch.randint(0, B.N_ACTIONS, (5, 4))
+    onehot = torch.nn.functional.one_hot(actions, B.N_ACTIONS).float()
+    with torch.no_grad():
+        by_definition = torch.stack([g.dec(g.enc(h) * g.action[l - 1](onehot[:, :l].flatten(1))) for l in range(1, 5)], 1)
+        assert torch.allclose(g(h, actions), by_definition, atol=1e-6)
+        horizon = torch.tensor([4, 1, 3, 2, 2])
+        assert torch.allclose(g.at(h, actions, horizon), by_definition[torch.arange(5), horizon - 1], atol=1e-6)
+
+
+def test_an_ensemble_member_is_the_frame_net_of_its_seed():
+    cfg = M.FrameModelConfig(frame_shape=(1, 32, 32), horizons=3, unit=4, latent=16, final_conv=4, target="delta")
+    state = torch.random.get_rng_state()
+    ens = M.FrameEnsemble(cfg, [7, 3])
+    assert torch.equal(torch.random.get_rng_state(), state)  # the caller's random state is untouched
+    frames = torch.rand(2, 5, 4, 1, 32, 32)
+    actions = torch.randint(0, B.N_ACTIONS, (2, 5, 3))
+    horizon = torch.tensor([1, 2, 3, 1, 2])
+    with torch.no_grad():
+        out, at = ens(frames, actions), ens(frames, actions, horizon)
+        for i, seed in enumerate([7, 3]):
+            torch.manual_seed(seed)
+            solo = M.FrameNet(cfg)
+            assert torch.allclose(out[i], solo(frames[i], actions[i]), atol=1e-6)
+            assert torch.allclose(at[i], solo(frames[i], actions[i], horizon), atol=1e-6)
+            assert all(torch.equal(a, b) for a, b in zip(ens.member(i).parameters(), solo.parameters()))
+        u8 = (frames * 255).to(torch.uint8)
+        assert torch.allclose(M.rollout(ens, u8, actions)[1], M.rollout(ens.member(1), u8[1], actions[1]), atol=1e-6)
+    assert not torch.allclose(out[0], out[1])  # other seeds, other models
+
+
+def test_a_seed_trains_in_a_population_as_it_trains_alone(tmp_path, tiny_data):
+    p = smoke_params(tmp_path, train_steps=4)
+    data = B.FrameDataset(tiny_data, [0, 1], p.history, p.max_horizon)
+    cpu = torch.device("cpu")
+    pop, res = V.train("multi_step", data, p, cpu, progress=False, checkpoint=tmp_path / "pop.pt", seeds=[5, 9, 11])
+    solo, res_solo = V.train("multi_step", data, p, cpu, progress=False, checkpoint=tmp_path / "solo.pt", seeds=[9])
+    losses, losses_solo = np.asarray(res.losses), np.asarray(res_solo.losses)
+    assert np.allclose(losses[:, 1], losses_solo[:, 0], rtol=1e-4)
+    assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(pop.member(1).parameters(), solo.member(0).parameters()))
+    # Independent seeds: other initial weights and other minibatches, so other losses from the first update.
+    assert not np.allclose(losses[0, 0], losses[0, 2]) and not np.allclose(losses[:, 0], losses[:, 1])
 
 
 # ---------------------------------------------------------------------------------- data
@@ -215,8 +262,9 @@ def test_held_out_learning_curve_does_not_change_training(tmp_path, tiny_data):
     assert plain.losses == curved.losses and plain.held_out == []
     assert all(torch.equal(x, y) for x, y in zip(net_a.state_dict().values(), net_b.state_dict().values()))
     c = np.asarray(curved.held_out)
-    assert c.shape == (V.CURVE_POINTS, 5) and c[-1, 0] == p.train_steps
-    assert np.allclose(c[:, 3], c[0, 3])  # copying the last frame does not learn
+    assert c.shape == (V.CURVE_POINTS * p.seeds, 6) and c[-1, 0] == p.train_steps
+    assert sorted(set(c[:, 1])) == V.model_seeds(p)
+    assert np.allclose(c[:, 4], c[0, 4])  # copying the last frame does not learn
 
 
 def test_a_checkpoint_of_another_initialisation_is_not_reused(tmp_path, tiny_data, monkeypatch):
@@ -243,6 +291,35 @@ def test_an_untrained_delta_model_is_near_copying_the_last_frame_and_passes_grad
     assert net.encoder.fc.weight.grad.abs().sum() > 0  # a zero last layer would pass none back
 
 
+def _episodes(ratios: dict, episodes: int = 4) -> pd.DataFrame:
+    """episode_errors rows where seed s's models have ``ratios[s][model]`` times copy-last's error at every h."""
+    rows = []
+    for seed, by_model in ratios.items():
+        for e in range(episodes):
+            for h in range(1, 11):
+                for model, r in {**by_model, V.REFERENCE: 1.0}.items():
+                    rows.append(dict(seed=seed, episode=e, model=model, horizon=h, mse=1e-4 * r * (1 + e),
+                                     paddle_error=r, ball_error=r, ball_found_rate=1 - r / 2))
+    return pd.DataFrame(rows)
+
+
+def test_trained_check_and_summaries_are_per_seed():
+    eps = _episodes({0: {"one_step": 0.3, "multi_step": 0.2}, 7: {"one_step": 0.8, "multi_step": 0.4}})
+    table = V.trained_table(eps).set_index(["model", "seed"])
+    assert table.loc[("one_step", 0), "h1_vs_copy_last"] == pytest.approx(0.3)
+    assert table["trained"].to_dict() == {("one_step", 0): True, ("one_step", 7): False,
+                                          ("multi_step", 0): True, ("multi_step", 7): True}
+    text = V.trained_check(eps)
+    assert "NOT trained on 1 of 2 seeds" in text and "multi_step: held-out error at h = 1 is 0.20, 0.40" in text
+    # The summary averages the seeds within an episode, then runs over episodes.
+    s = V.summarise(eps).set_index(["model", "horizon"])
+    assert s.loc[("one_step", 1), "mean"] == pytest.approx(1e-4 * 0.55 * 2.5)
+    assert s.loc[("one_step", 1), "runs"] == 4 and (s["seeds"] == 2).all()
+    by_seed = V.claims_by_seed(eps)
+    assert list(by_seed["verdict"].columns) == ["all", 0, 7]
+    assert by_seed.loc["breakout.multi_step_lower", ("estimate", 7)] == pytest.approx(np.log(2))
+
+
 # ---------------------------------------------------------------------------------- notebook
 def test_notebook_smoke_run_writes_breakout_csv(tmp_path):
     import papermill
@@ -252,11 +329,14 @@ def test_notebook_smoke_run_writes_breakout_csv(tmp_path):
                                parameters={"preset": "smoke", "output_dir": str(out)}, progress_bar=False,
                                cwd=str(tmp_path))
     df = pd.read_csv(out / "breakout.csv")
-    assert {"model", "horizon", "mse", "count"} <= set(df.columns)
+    assert {"model", "horizon", "mean", "low", "high", "runs", "seeds"} <= set(df.columns)
     p = smoke_params(tmp_path)
+    assert (df["seeds"] == p.seeds).all()
     for model in V.MODELS:
         sub = df[df["model"] == model]
         assert sorted(sub["horizon"]) == list(range(1, p.max_horizon + 1))
-        assert np.isfinite(sub["mse"]).all() and (sub["mse"] >= 0).all() and (sub["count"] > 0).all()
+        assert np.isfinite(sub["mean"]).all() and (sub["mean"] >= 0).all() and (sub["runs"] > 0).all()
+    episodes = pd.read_csv(out / "episode_errors.csv")
+    assert sorted(episodes["seed"].unique()) == V.model_seeds(p)
     assert (out / "breakout.csv.meta.json").exists()
     assert (out / "breakout_error_by_horizon.png").exists() and (out / "breakout_examples.png").exists()

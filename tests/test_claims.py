@@ -125,6 +125,18 @@ def test_breakout_claims_on_known_data():
     assert set(verdicts("03_breakout", {"episode_errors": two}).values()) == {"not testable"}
 
 
+def test_breakout_statistic_is_per_seed_then_averaged_over_seeds_per_episode():
+    # Seed 1's one-step model is 4x worse at long horizons than seed 0's: the per-episode statistic is
+    # the mean over seeds of each seed's log ratio (log 2 and log 8: mean log 4), and the unit stays the
+    # held-out episode (6 of them, not 12 seed-episode pairs).
+    seeds = [breakout_episodes(one=lambda h, k=k: 1e-4 * (k if h > 5 else 1), multi=lambda h: 0.5e-4,
+                               copy=lambda h: 1e-3, noise=0.0).assign(seed=s) for s, k in ((0, 1), (1, 4))]
+    t = claims.evaluate("03_breakout", {"episode_errors": pd.concat(seeds)}).set_index("claim_id")
+    row = t.loc["breakout.multi_step_lower"]
+    assert row["estimate"] == pytest.approx(np.log(4)) and row["runs"] == 6
+    assert "2 seed" in row["detail"]
+
+
 def test_exact_rule_and_missing_tables():
     gap = pd.DataFrame({"stochasticity": [0.0, 0.0], "approximation": ["mean", "exact"], "max_abs_diff": [0, 1e-3],
                         "prob_sum_error": [0, 0], "tv_gap": [0, 0]})

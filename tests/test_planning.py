@@ -12,7 +12,8 @@ from conftest import run_notebook
 from paperlib.buffers import PopulationBuffer
 from paperlib.config import APPENDIX, ParameterError
 from paperlib.envs import Episodes
-from paperlib.experiments import TUNING_SEED, run_seeds
+from paperlib.experiments import TUNING_SEED
+from paperlib.rng import run_seeds
 from paperlib.models import MultiStepModel, OneStepModel, TerminationModel
 from paperlib.planning import CRITICS, algorithm1_target, bootstrap_exponent, n_step_target
 from paperlib.planning_experiment import (PLANNING_CRITIC_LR, SPEC, TUNING_RUNS_PER_LR, PlanningConfig,

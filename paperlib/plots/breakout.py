@@ -12,20 +12,27 @@ from . import MODEL_COLOURS, MODEL_LABELS, style
 REFERENCE_STYLE = {"color": "0.5", "linestyle": "--", "label": "copy last frame (reference)"}
 
 
+def _counts(summary: pd.DataFrame) -> str:
+    """'S seeds, E held-out episodes' from a summary's ``seeds`` and ``runs`` columns."""
+    seeds = int(summary["seeds"].max()) if "seeds" in summary and len(summary) else 1
+    runs = int(summary["runs"].max()) if len(summary) else 0
+    return f"{seeds} seed{'s' * (seeds != 1)}, {runs} held-out episodes"
+
+
 def error_by_horizon(summary: pd.DataFrame, title: str = "Held-out error on Breakout"):
-    """Mean per-pixel squared error against horizon, ±1 s.e. bands, for both models (Fig. 5)."""
+    """Mean per-pixel squared error against horizon with 95% bootstrap bands over held-out episodes,
+    for both models (Fig. 5; ``breakout_experiment.summarise``)."""
     style()
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     for model, group in summary.groupby("model", sort=False):
         kw = ({"color": MODEL_COLOURS[model], "label": MODEL_LABELS[model], "marker": "o"}
               if model in MODEL_COLOURS else dict(REFERENCE_STYLE))
-        ax.plot(group["horizon"], group["mse"], **kw)
-        ax.fill_between(group["horizon"], group["mse"] - group["sem"].fillna(0),
-                        group["mse"] + group["sem"].fillna(0), color=kw["color"], alpha=0.2, lw=0)
+        ax.plot(group["horizon"], group["mean"], **kw)
+        ax.fill_between(group["horizon"], group["low"], group["high"], color=kw["color"], alpha=0.2, lw=0)
     ax.set_xlabel("prediction horizon (steps of 4 frames)")
     ax.set_ylabel("mean squared error per pixel")
     ax.set_xticks(sorted(summary["horizon"].unique()))
-    ax.set_title(title)
+    ax.set_title(f"{title}\n{_counts(summary)}", fontsize=10)
     ax.legend(frameon=False)
     fig.tight_layout()
     return fig
@@ -57,31 +64,39 @@ def examples(ex: Mapping[str, Any]):
             ax.grid(False)
             if r == 0:
                 ax.set_title(label, fontsize=9)
+    fig.suptitle(f"held-out examples, the models of seed {ex['seed']}", fontsize=9)
     fig.tight_layout()
     return fig
 
 
 def training_curves(results: Mapping[str, Any], window: int = 50):
-    """Per model against update: training MSE (normalised units, moving average) and, where measured,
-    held-out MSE at h = 1 and averaged over h = 1..n, with copying the last frame as the reference."""
+    """Per model and seed against update: training MSE (normalised units, moving average) and, where
+    measured, held-out MSE at h = 1 and averaged over h = 1..n, with copying the last frame as the
+    reference (its value on the same start states)."""
     style()
-    curves = {kind: np.asarray(res.held_out) for kind, res in results.items() if len(res.held_out)}
-    fig, axes = plt.subplots(1, 1 + bool(curves), figsize=(5.5 * (1 + bool(curves)), 3.6), squeeze=False)
+    curves = {kind: pd.DataFrame(res.held_out, columns=["update", "seed", "h1", "mean", "ref_h1", "ref_mean"])
+              for kind, res in results.items() if len(res.held_out)}
+    panels = 1 + 2 * bool(curves)
+    fig, axes = plt.subplots(1, panels, figsize=(4.6 * panels, 3.6), squeeze=False)
     ax = axes[0, 0]
     for kind, res in results.items():
-        losses = pd.Series(res.losses).rolling(window, min_periods=1).mean()
-        ax.plot(np.arange(1, len(losses) + 1), losses, color=MODEL_COLOURS[kind], label=MODEL_LABELS[kind])
-    ax.set(yscale="log", xlabel="update", ylabel="training MSE (moving average)", title="training")
+        losses = pd.DataFrame(res.losses).rolling(window, min_periods=1).mean()
+        for s in losses.columns:
+            ax.plot(np.arange(1, len(losses) + 1), losses[s], color=MODEL_COLOURS[kind], lw=1,
+                    label=MODEL_LABELS[kind] if s == 0 else None)
+    seeds = len(next(iter(results.values())).seeds)
+    ax.set(yscale="log", xlabel="update", ylabel="training MSE (moving average)",
+           title=f"training, {seeds} seed{'s' * (seeds != 1)} per model")
     ax.legend(frameon=False)
-    if curves:
-        ax = axes[0, 1]
+    for ax, (col, ref, title) in zip(axes[0, 1:], [("h1", "ref_h1", "held-out, h = 1"),
+                                                   ("mean", "ref_mean", "held-out, mean over h = 1..n")]):
         for kind, c in curves.items():
-            ax.plot(c[:, 0], c[:, 1], color=MODEL_COLOURS[kind], marker=".", label=f"{MODEL_LABELS[kind]}, h = 1")
-            ax.plot(c[:, 0], c[:, 2], color=MODEL_COLOURS[kind], ls=":", label=f"{MODEL_LABELS[kind]}, mean over h")
+            for i, (_, g) in enumerate(c.groupby("seed")):
+                ax.plot(g["update"], g[col], color=MODEL_COLOURS[kind], marker=".", lw=1,
+                        label=MODEL_LABELS[kind] if i == 0 else None)
         c = next(iter(curves.values()))
-        ax.axhline(c[0, 3], **dict(REFERENCE_STYLE, label="copy last frame, h = 1"))
-        ax.axhline(c[0, 4], color="0.5", ls=":", label="copy last frame, mean over h")
-        ax.set(yscale="log", xlabel="update", ylabel="held-out MSE per pixel", title="held-out start states")
+        ax.axhline(c[ref].iloc[0], **REFERENCE_STYLE)
+        ax.set(yscale="log", xlabel="update", ylabel="held-out MSE per pixel", title=title)
         ax.legend(frameon=False, fontsize=7)
     fig.tight_layout()
     return fig
@@ -104,8 +119,7 @@ def object_errors(summary: pd.DataFrame) -> plt.Figure:
             ax.plot(g["horizon"], g["mean"], **kw)
             ax.fill_between(g["horizon"], g["low"], g["high"], color=kw["color"], alpha=0.2, lw=0)
         ax.set(xlabel="prediction horizon (steps of 4 frames)", title=title)
-    runs = int(summary["runs"].max()) if len(summary) else 0
     axes[0].legend(frameon=False, fontsize=8)
-    fig.suptitle(f"Objects in the predicted frames, {runs} held-out episodes")
+    fig.suptitle(f"Objects in the predicted frames, {_counts(summary)}")
     fig.tight_layout()
     return fig
