@@ -6,7 +6,7 @@ WORKERS ?= 2
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.paperlib-installed
 
-.PHONY: reproduce test unit notebooks benchmark clean-venv
+.PHONY: reproduce test benchmark clean-venv
 
 $(STAMP): environment.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)

@@ -387,7 +387,7 @@ def train_both(data: FrameDataset, p, device: torch.device, progress: bool = Tru
     held-out learning curve when ``held_out`` is given.
 
     On the CPU with T >= 2 intra-op threads the two kinds train side by side in two threads with
-    T // 2 intra-op threads each: on the 2-core machine that does 1.3x the work per second of one
+    T // 2 intra-op threads each: on the 2-core machine that does 1.2-1.3x the work per second of one
     after the other with both threads (3 seeds, 64x64 frames), because these small convolutions
     use a second thread poorly. Each kind's numbers depend only on its own seeds and thread count.
     """

@@ -227,8 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_list.set_defaults(func=cmd_list)
     p_rep = sub.add_parser("reproduce", help="run the notebooks in order under papermill")
     p_rep.add_argument("--preset", default=default_preset(), choices=PRESETS,
-                       help="smoke: seconds per notebook; quick: every notebook in about 31 min on 2 cores (--workers 2); "
-                            "paper: appendix settings and 50 runs")
+                       help="smoke: seconds per notebook; quick: every notebook in about 31 min on 2 cores "
+                            "(--workers 2, measured before 03_breakout's 3 seeds); paper: appendix settings and 50 runs")
     p_rep.add_argument("--only", nargs="+", metavar="NOTEBOOK", help="run only these notebooks (by name)")
     p_rep.add_argument("--output-dir", help="root of the results (default: outputs/)")
     p_rep.add_argument("--quiet", action="store_true", help="do not stream the notebooks' own output")

@@ -48,10 +48,6 @@ def check_env_id(env_id: str) -> str:
     return Param("env_id", "str", "control domain", CONTROL_ENV_IDS).check(env_id)
 
 
-def make_env(env_id: str) -> gym.Env:
-    return gym.make(check_env_id(env_id))
-
-
 class EnvPopulation:
     """R independent copies of one environment, seeded per run, played one episode at a time.
 
