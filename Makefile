@@ -6,7 +6,7 @@ WORKERS ?= 2
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.paperlib-installed
 
-.PHONY: reproduce test benchmark clean-venv
+.PHONY: reproduce test lint benchmark clean-venv
 
 $(STAMP): environment.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,8 +17,13 @@ $(STAMP): environment.txt pyproject.toml
 reproduce: $(STAMP)
 	$(BIN)/paperlib reproduce --preset $(PRESET) --workers $(WORKERS)
 
-# Unit tests, then nbval over every notebook at the smoke preset.
-test: $(STAMP)
+# ruff (lint and format check, configured in pyproject.toml) over the library, tests and benchmarks.
+lint: $(STAMP)
+	$(BIN)/ruff check paperlib tests benchmarks
+	$(BIN)/ruff format --check paperlib tests benchmarks
+
+# The linter first, then unit tests and nbval over every notebook at the smoke preset.
+test: lint
 	PAPERLIB_PRESET=smoke MPLBACKEND=Agg $(BIN)/python -m pytest tests notebooks \
 		--nbval-lax --nbval-current-env -p no:randomly -q
 

@@ -10,6 +10,7 @@ Not a test: it prints figures measured in this one run. Usage: python benchmarks
      episodes, extrapolated to the preset's episodes. The last line reads
      "paper preset, Cart Pole, R=50: <h> h".
 """
+
 from __future__ import annotations
 
 import argparse
@@ -79,25 +80,38 @@ def main() -> None:
         for critic in ("model_free_nstep", "one_step", "multi_step"):
             base = PlanningConfig(env_id=args.env_id, critic=critic, horizons=(1, 3, 10), runs=args.runs)
             together = episode_cost(warm(base), args.episodes)
-            apart = sum(episode_cost(warm(PlanningConfig(env_id=args.env_id, critic=critic, horizons=(n,),
-                                                         runs=args.runs)), args.episodes) for n in (1, 3, 10))
-            print(f"  {critic:<17} one population {together:.3f} s/episode, one per horizon {apart:.3f} s/episode "
-                  f"(together is {apart / together:.2f}x faster)", flush=True)
+            apart = sum(
+                episode_cost(
+                    warm(PlanningConfig(env_id=args.env_id, critic=critic, horizons=(n,), runs=args.runs)),
+                    args.episodes,
+                )
+                for n in (1, 3, 10)
+            )
+            print(
+                f"  {critic:<17} one population {together:.3f} s/episode, one per horizon {apart:.3f} s/episode "
+                f"(together is {apart / together:.2f}x faster)",
+                flush=True,
+            )
 
     preset = SPEC.presets["paper"]
     episodes = JOB_EPISODES["paper"][args.env_id]
-    print(f"\n4. Paper preset, {args.env_id}, R={args.paper_runs}, horizons {preset['horizons']}: "
-          f"seconds per episode on episodes 3..{2 + args.episodes}, x {episodes} episodes")
+    print(
+        f"\n4. Paper preset, {args.env_id}, R={args.paper_runs}, horizons {preset['horizons']}: "
+        f"seconds per episode on episodes 3..{2 + args.episodes}, x {episodes} episodes"
+    )
     total = 0.0
     with torch_threads(1):
         for critic, horizons in populations(preset["critics"], preset["horizons"]):
             cfg = PlanningConfig(env_id=args.env_id, critic=critic, horizons=horizons, runs=args.paper_runs)
             cost = episode_cost(warm(cfg), args.episodes)
             total += cost * episodes
-            print(f"  {critic:<17} n={list(horizons)}: {cost:.2f} s/episode -> {cost * episodes / 3600:.2f} h",
-                  flush=True)
-    print(f"paper preset, {args.env_id}, R={args.paper_runs}: {total / 3600:.1f} h "
-          "(early episodes are short: later, longer episodes add environment time)")
+            print(
+                f"  {critic:<17} n={list(horizons)}: {cost:.2f} s/episode -> {cost * episodes / 3600:.2f} h", flush=True
+            )
+    print(
+        f"paper preset, {args.env_id}, R={args.paper_runs}: {total / 3600:.1f} h "
+        "(early episodes are short: later, longer episodes add environment time)"
+    )
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ Not a test: it prints ratios measured in this one run. Usage: python benchmarks/
 (make benchmark). The last line reads "population speed-up at R=50: <x>x"; the line before it
 repeats the largest R on one thread, to show how the ratio depends on the cores available.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -11,10 +12,10 @@ import time
 
 import torch
 
+from paperlib.buffers import PopulationBuffer
 from paperlib.config import APPENDIX
 from paperlib.experiments import AccuracyConfig, AccuracyExperiment, run_seeds
 from paperlib.models import MultiStepModel
-from paperlib.buffers import PopulationBuffer
 from paperlib.rng import RunStreams
 
 
@@ -38,7 +39,7 @@ def _filled_buffer(runs: int, env_id: str) -> PopulationBuffer:
     cfg = AccuracyConfig(env_id=env_id, runs=runs, max_horizon=1)
     exp = AccuracyExperiment(cfg, with_models=False)
     for e in range(5):
-        exp.buffer.add(exp.envs.play(lambda obs, t: exp.agent.act(obs, e, t)))
+        exp.buffer.add(exp.envs.play(lambda obs, t: exp.agent.act(obs, e, t)))  # noqa: B023 (called within the iteration)
     return exp.buffer
 
 
@@ -67,9 +68,9 @@ def training_throughput(runs: int, horizon: int, steps: int, env_id: str = "Cart
     in_dim = d + horizon * A
     x = torch.randn(members, B, in_dim)
     y = torch.randn(members, B, d)
-    w1 = torch.nn.Parameter(torch.randn(members, in_dim, hidden) * in_dim ** -0.5)
+    w1 = torch.nn.Parameter(torch.randn(members, in_dim, hidden) * in_dim**-0.5)
     b1 = torch.nn.Parameter(torch.zeros(members, 1, hidden))
-    w2 = torch.nn.Parameter(torch.randn(members, hidden, d) * hidden ** -0.5)
+    w2 = torch.nn.Parameter(torch.randn(members, hidden, d) * hidden**-0.5)
     b2 = torch.nn.Parameter(torch.zeros(members, 1, d))
     opt = torch.optim.Adam([w1, b1, w2, b2], lr=1e-3)
 
@@ -83,8 +84,10 @@ def training_throughput(runs: int, horizon: int, steps: int, env_id: str = "Cart
     out["einsum ensemble + torch Adam"] = timed(einsum_step, steps)
 
     # A plain loop over separately built nn.Modules, each with its own Adam.
-    nets = [torch.nn.Sequential(torch.nn.Linear(in_dim, hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, d))
-            for _ in range(members)]
+    nets = [
+        torch.nn.Sequential(torch.nn.Linear(in_dim, hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, d))
+        for _ in range(members)
+    ]
     opts = [torch.optim.Adam(n.parameters(), lr=1e-3) for n in nets]
 
     def loop_step():
@@ -112,8 +115,10 @@ def main() -> None:
     for name, rate in tp.items():
         print(f"  {name:<32} {rate:12.0f} /s")
     ours = tp["paperlib MultiStepModel"]
-    print(f"  paperlib / einsum ensemble: {ours / tp['einsum ensemble + torch Adam']:.2f}x;"
-          f" paperlib / loop: {ours / tp['loop over nn.Modules']:.1f}x")
+    print(
+        f"  paperlib / einsum ensemble: {ours / tp['einsum ensemble + torch Adam']:.2f}x;"
+        f" paperlib / loop: {ours / tp['loop over nn.Modules']:.1f}x"
+    )
 
     cfg = AccuracyConfig(env_id="CartPole-v1", runs=1, episodes=args.episodes, max_horizon=args.max_horizon)
     print(f"\nWhole accuracy experiment, Cart Pole, {cfg.episodes} episodes, H = {cfg.max_horizon}, appendix settings")
@@ -121,8 +126,11 @@ def main() -> None:
     for runs in args.runs:
         together, apart = population_vs_solo(runs, cfg)
         speedup[runs] = apart / together
-        print(f"  R={runs:<3} population {together:7.1f} s   {runs} solo runs {apart:7.1f} s   "
-              f"speed-up {speedup[runs]:5.1f}x", flush=True)
+        print(
+            f"  R={runs:<3} population {together:7.1f} s   {runs} solo runs {apart:7.1f} s   "
+            f"speed-up {speedup[runs]:5.1f}x",
+            flush=True,
+        )
     last = max(speedup)
     threads = torch.get_num_threads()
     if threads > 1:
@@ -131,8 +139,10 @@ def main() -> None:
         torch.set_num_threads(1)
         together, apart = population_vs_solo(last, cfg)
         torch.set_num_threads(threads)
-        print(f"  R={last:<3} with 1 thread: population {together:7.1f} s   {last} solo runs {apart:7.1f} s   "
-              f"speed-up {apart / together:5.1f}x (with {threads} threads: {speedup[last]:.1f}x)")
+        print(
+            f"  R={last:<3} with 1 thread: population {together:7.1f} s   {last} solo runs {apart:7.1f} s   "
+            f"speed-up {apart / together:5.1f}x (with {threads} threads: {speedup[last]:.1f}x)"
+        )
     print(f"population speed-up at R={last}: {speedup[last]:.1f}x")
 
 

@@ -4,6 +4,7 @@ Updates happen at the end of each episode, as in the paper: the critic takes
 ``critic_batches_per_episode`` minibatches from the replay buffer, the actor one batch (the whole
 last episode), and the target critic is synced every ``target_update_episodes`` episodes.
 """
+
 from __future__ import annotations
 
 from typing import Callable, Sequence
@@ -24,8 +25,14 @@ TargetFn = Callable[[Windows, int, int], torch.Tensor]
 class MeanActorCritic:
     """Softmax actor π(a|s) and critic Q(s, ·) for all actions, R runs stacked on a leading axis."""
 
-    def __init__(self, streams: RunStreams, obs_dim: int, n_actions: int, hp: ControlHyperparams,
-                 critic_lr: float | Sequence[float]):
+    def __init__(
+        self,
+        streams: RunStreams,
+        obs_dim: int,
+        n_actions: int,
+        hp: ControlHyperparams,
+        critic_lr: float | Sequence[float],
+    ):
         self.streams, self.hp, self.n_actions = streams, hp, n_actions
         self.gamma = hp.gamma
         self.actor = StackedMLP(streams, "actor", [obs_dim, *[hp.actor_hidden] * hp.actor_hidden_layers, n_actions])
@@ -76,8 +83,9 @@ class MeanActorCritic:
         objective = (self.probs(states) * q).sum(-1)
         return -((objective * mask).sum(1) / mask.sum(1).clamp(min=1)).sum()
 
-    def update(self, ep: Episodes, buffer: PopulationBuffer, episode: int,
-               target_fn: TargetFn | None = None) -> dict[str, float]:
+    def update(
+        self, ep: Episodes, buffer: PopulationBuffer, episode: int, target_fn: TargetFn | None = None
+    ) -> dict[str, float]:
         """End-of-episode update of all runs together: critic minibatches, one actor step, target sync."""
         target_fn = target_fn or self.td_target
         critic_loss = 0.0
@@ -91,5 +99,7 @@ class MeanActorCritic:
         self.episodes_trained += 1
         if self.episodes_trained % self.hp.target_update_episodes == 0:
             self.target.copy_from(self.critic)
-        return {"critic_loss": critic_loss / max(self.hp.critic_batches_per_episode, 1),
-                "actor_loss": float(actor_loss.detach())}
+        return {
+            "critic_loss": critic_loss / max(self.hp.critic_batches_per_episode, 1),
+            "actor_loss": float(actor_loss.detach()),
+        }

@@ -1,4 +1,5 @@
 """Summaries of experiment data: area under the curve per run, intervals over runs, learning curves."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -23,22 +24,26 @@ def second_half(errors: pd.DataFrame) -> pd.DataFrame:
 def accuracy_auc_runs(errors: pd.DataFrame) -> pd.DataFrame:
     """Per (env, model, horizon, run) the AUC over all episodes and over the second half (``scope``):
     the per-run summary the accuracy claims are computed from."""
-    parts = [area_under_curve(errors).assign(scope=SCOPES[0]),
-             area_under_curve(second_half(errors)).assign(scope=SCOPES[1])]
+    parts = [
+        area_under_curve(errors).assign(scope=SCOPES[0]),
+        area_under_curve(second_half(errors)).assign(scope=SCOPES[1]),
+    ]
     return pd.concat(parts, ignore_index=True)
 
 
 def auc_summary(errors: pd.DataFrame) -> pd.DataFrame:
     """AUC per (env, model, horizon): mean over runs with a 95% bootstrap interval."""
-    return interval_table(area_under_curve(errors), ["env_id", "model", "horizon"], "auc",
-                          resamples=CURVE_RESAMPLES)
+    return interval_table(area_under_curve(errors), ["env_id", "model", "horizon"], "auc", resamples=CURVE_RESAMPLES)
 
 
 def paired_difference(auc_runs: pd.DataFrame, scope: str = SCOPES[0]) -> pd.DataFrame:
     """Per (env, horizon): log(one-step AUC / multi-step AUC), paired by run, mean and 95% bootstrap
     interval. Positive means the multi-step model is more accurate."""
-    a = auc_runs[auc_runs["scope"] == scope].pivot_table(index=["env_id", "horizon", "run"], columns="model",
-                                                         values="auc").reset_index()
+    a = (
+        auc_runs[auc_runs["scope"] == scope]
+        .pivot_table(index=["env_id", "horizon", "run"], columns="model", values="auc")
+        .reset_index()
+    )
     a["log_ratio"] = np.log(a["one_step"] / a["multi_step"])
     return interval_table(a, ["env_id", "horizon"], "log_ratio", resamples=CURVE_RESAMPLES)
 
@@ -58,8 +63,9 @@ def log_ratio_by_stage(errors: pd.DataFrame, blocks: int = 10) -> pd.DataFrame:
     return interval_table(per_run, ["env_id", "block_start"], "log_ratio", resamples=CURVE_RESAMPLES)
 
 
-def curve(df: pd.DataFrame, value: str, keys: tuple[str, ...] = ("env_id",), statistic: str = "iqm",
-          points: int = 25) -> pd.DataFrame:
+def curve(
+    df: pd.DataFrame, value: str, keys: tuple[str, ...] = ("env_id",), statistic: str = "iqm", points: int = 25
+) -> pd.DataFrame:
     """A learning curve: per block of episodes (each run's mean over the block, ``episode`` = the block's
     centre), the interquartile mean (or mean) over runs with a 95% bootstrap interval over runs, in the
     manner of rliable (Agarwal et al. 2021)."""
@@ -85,8 +91,19 @@ def final_performance(returns: pd.DataFrame, last: int = 50) -> pd.DataFrame:
     for env_id, g in per_run.groupby("env_id"):
         v = g["return"].to_numpy()
         (m, ml, mh), (q, ql, qh) = bootstrap_ci(v, seed=seed_of(env_id)), bootstrap_ci(v, iqm, seed=seed_of(env_id))
-        rows.append({"env_id": env_id, "episodes": last, "iqm": q, "iqm_low": ql, "iqm_high": qh, "mean": m,
-                     "mean_low": ml, "mean_high": mh, "runs": len(v)})
+        rows.append(
+            {
+                "env_id": env_id,
+                "episodes": last,
+                "iqm": q,
+                "iqm_low": ql,
+                "iqm_high": qh,
+                "mean": m,
+                "mean_low": ml,
+                "mean_high": mh,
+                "runs": len(v),
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -116,8 +133,11 @@ def planning_profiles(auc_runs: pd.DataFrame, best: dict[tuple[str, str], int], 
             if e != env_id:
                 continue
             scores = a[(a["critic"] == critic) & (a["horizon"] == h)]["auc"].to_numpy()
-            rows.append(performance_profile(scores, taus, seed=seed_of(env_id, critic))
-                        .assign(env_id=env_id, critic=critic, horizon=h))
+            rows.append(
+                performance_profile(scores, taus, seed=seed_of(env_id, critic)).assign(
+                    env_id=env_id, critic=critic, horizon=h
+                )
+            )
     return pd.concat(rows, ignore_index=True)
 
 
@@ -132,8 +152,19 @@ def diagnostics_summary(diagnostics: pd.DataFrame) -> pd.DataFrame:
     """Per (env, critic, horizon), over the second half of the episodes and all runs: the critic's mean
     value against the mean true discounted return, and each model's held-out error."""
     late = second_half(diagnostics)
-    cols = [c for c in ("value_mean", "return_mean", "reward_mse", "termination_auroc", "termination_brier",
-                        "termination_p_mean", "transition_mse") if c in late]
+    cols = [
+        c
+        for c in (
+            "value_mean",
+            "return_mean",
+            "reward_mse",
+            "termination_auroc",
+            "termination_brier",
+            "termination_p_mean",
+            "transition_mse",
+        )
+        if c in late
+    ]
     out = late.groupby(["env_id", "critic", "horizon"])[cols].mean().reset_index()
     out["value_over_return"] = out["value_mean"] / out["return_mean"]
     return out

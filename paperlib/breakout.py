@@ -1,4 +1,5 @@
-"""Atari Breakout data: the environment, the RAM, an ε-greedy ball-tracking controller, the episode cache and the frame dataset."""
+"""Breakout data: the environment, the RAM, an ε-greedy ball-tracking controller, the episode cache, the dataset."""
+
 from __future__ import annotations
 
 import hashlib
@@ -37,8 +38,13 @@ def make_env(frame_skip: int = 4, sticky_prob: float = 0.0, grayscale: bool = Fa
     import gymnasium as gym
 
     gym.register_envs(ale_py)
-    return gym.make(ENV_ID, frameskip=frame_skip, repeat_action_probability=sticky_prob,
-                    obs_type="grayscale" if grayscale else "rgb", full_action_space=False)
+    return gym.make(
+        ENV_ID,
+        frameskip=frame_skip,
+        repeat_action_probability=sticky_prob,
+        obs_type="grayscale" if grayscale else "rgb",
+        full_action_space=False,
+    )
 
 
 # Breakout's RAM (checked against the frames): paddle left pixel = ram[72] - 47, ball left pixel
@@ -63,9 +69,11 @@ class BallTracker:
     """
 
     # Mean paddle displacement (pixels per 4-frame step) by previous and current action.
-    DISPLACEMENT = {NOOP: {NOOP: 0, RIGHT: 12, LEFT: -12},
-                    RIGHT: {NOOP: 10, RIGHT: 22, LEFT: -2},
-                    LEFT: {NOOP: -9, RIGHT: 2, LEFT: -20}}
+    DISPLACEMENT = {
+        NOOP: {NOOP: 0, RIGHT: 12, LEFT: -12},
+        RIGHT: {NOOP: 10, RIGHT: 22, LEFT: -2},
+        LEFT: {NOOP: -9, RIGHT: 2, LEFT: -20},
+    }
     DRIFT = {NOOP: 0, RIGHT: 10, LEFT: -9}
 
     def __init__(self, frame_skip: int = 4):
@@ -87,8 +95,7 @@ class BallTracker:
             return FIRE
         aim = ball_x + (ball_x - prev[0] if prev is not None else 0)
         d = self.DISPLACEMENT[self.prev_action]
-        return min((NOOP, RIGHT, LEFT),
-                   key=lambda a: abs(paddle + self.scale * (d[a] + self.DRIFT[a]) - aim))
+        return min((NOOP, RIGHT, LEFT), key=lambda a: abs(paddle + self.scale * (d[a] + self.DRIFT[a]) - aim))
 
 
 class EpsilonGreedy:
@@ -142,8 +149,13 @@ class RecordConfig:
         import ale_py
         import gymnasium
 
-        return {"record": asdict(self), "env_id": ENV_ID, "recorder_version": RECORDER_VERSION,
-                "ale_py": ale_py.__version__, "gymnasium": gymnasium.__version__}
+        return {
+            "record": asdict(self),
+            "env_id": ENV_ID,
+            "recorder_version": RECORDER_VERSION,
+            "ale_py": ale_py.__version__,
+            "gymnasium": gymnasium.__version__,
+        }
 
     def key(self) -> str:
         text = json.dumps(self.manifest(), sort_keys=True)
@@ -206,8 +218,14 @@ def play(env, policy: EpsilonGreedy, max_steps: int | None, record: bool = True)
         if terminated or truncated or (max_steps is not None and steps >= max_steps):
             objects.append(ram_objects(ale.getRAM()))
             break
-    return {"frames": frames, "actions": actions, "rewards": rewards, "objects": objects,
-            "score": score, "steps": steps}
+    return {
+        "frames": frames,
+        "actions": actions,
+        "rewards": rewards,
+        "objects": objects,
+        "score": score,
+        "steps": steps,
+    }
 
 
 def record(cfg: RecordConfig, progress: bool = True) -> EpisodeData:
@@ -233,17 +251,16 @@ def record(cfg: RecordConfig, progress: bool = True) -> EpisodeData:
     return EpisodeData(scores=np.array(scores, dtype=np.float64), manifest=cfg.manifest(), **cat)
 
 
-def policy_scores(policy: str, episodes: int, cfg: RecordConfig, seed: int,
-                  max_steps: int | None = None) -> np.ndarray:
+def policy_scores(policy: str, episodes: int, cfg: RecordConfig, seed: int, max_steps: int | None = None) -> np.ndarray:
     """Scores of ``episodes`` episodes of 'controller' (ε-greedy) or 'random', frames not kept."""
     if policy not in ("controller", "random"):
-        raise ParameterError(f"parameter 'policy' = {policy!r} is not allowed: expected one of "
-                             "['controller', 'random']")
+        raise ParameterError(
+            f"parameter 'policy' = {policy!r} is not allowed: expected one of ['controller', 'random']"
+        )
     env = make_env(cfg.frame_skip, cfg.sticky_prob, grayscale=True)
     env.reset(seed=seed)
     rng = np.random.default_rng([seed, 7])  # a stream apart from the recording's
-    pi = (EpsilonGreedy(BallTracker(cfg.frame_skip), cfg.epsilon, rng) if policy == "controller"
-          else random_policy(rng))
+    pi = EpsilonGreedy(BallTracker(cfg.frame_skip), cfg.epsilon, rng) if policy == "controller" else random_policy(rng)
     steps = cfg.max_episode_steps if max_steps is None else max_steps
     scores = [play(env, pi, steps, record=False)["score"] for _ in range(episodes)]
     env.close()
@@ -286,10 +303,16 @@ def save_cache(data: EpisodeData, directory: Path) -> None:
         manifest_path.unlink()
     with atomic_path(directory / "episodes.npz") as tmp:
         with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, frames=data.frames, actions=data.actions, rewards=data.rewards,
-                                episode=data.episode, objects=data.objects, scores=data.scores)
-    write_json(manifest_path, dict(data.manifest, frames=int(len(data.frames)),
-                                   scores=data.scores.tolist()))
+            np.savez_compressed(
+                fh,
+                frames=data.frames,
+                actions=data.actions,
+                rewards=data.rewards,
+                episode=data.episode,
+                objects=data.objects,
+                scores=data.scores,
+            )
+    write_json(manifest_path, dict(data.manifest, frames=int(len(data.frames)), scores=data.scores.tolist()))
     data.path = directory
 
 
@@ -302,14 +325,16 @@ def load_cache(directory: Path, cfg: RecordConfig) -> EpisodeData:
         raise CacheMismatchError(
             f"the Breakout cache in {directory} was recorded with other parameters "
             f"({'; '.join(_diff(stored, wanted))}); pass rebuild=True (notebook: rebuild_data=True) "
-            "to record it again, or use another directory")
+            "to record it again, or use another directory"
+        )
     with np.load(directory / "episodes.npz") as z:
         arrays = {k: z[k] for k in ("frames", "actions", "rewards", "episode", "objects", "scores")}
     return EpisodeData(manifest=wanted, path=directory, **arrays)
 
 
-def load_or_record(cfg: RecordConfig, directory: str | Path | None = None, rebuild: bool = False,
-                   progress: bool = True) -> EpisodeData:
+def load_or_record(
+    cfg: RecordConfig, directory: str | Path | None = None, rebuild: bool = False, progress: bool = True
+) -> EpisodeData:
     """The episodes for ``cfg``: from the cache if it was made with these parameters, else recorded.
 
     A directory whose manifest disagrees with ``cfg`` is refused (CacheMismatchError) unless
@@ -333,8 +358,10 @@ def load_or_record(cfg: RecordConfig, directory: str | Path | None = None, rebui
 def split_episodes(n_episodes: int, test_episodes: int, seed: int) -> tuple[list[int], list[int]]:
     """Whole episodes to train on and to hold out, chosen by a seeded permutation."""
     if not 1 <= test_episodes < n_episodes:
-        raise ParameterError(f"parameter 'test_episodes' = {test_episodes!r} is not allowed: expected "
-                             f"1 <= test_episodes < {n_episodes} recorded episodes")
+        raise ParameterError(
+            f"parameter 'test_episodes' = {test_episodes!r} is not allowed: expected "
+            f"1 <= test_episodes < {n_episodes} recorded episodes"
+        )
     order = np.random.default_rng([seed, 4]).permutation(n_episodes)
     return sorted(order[test_episodes:].tolist()), sorted(order[:test_episodes].tolist())
 

@@ -1,4 +1,5 @@
 """The Breakout experiment of notebook 03 (paper Figs. 5-6): its parameters, training both frame models, evaluation."""
+
 from __future__ import annotations
 
 import math
@@ -14,8 +15,16 @@ import torch
 import tqdm
 
 from . import claims
-from .breakout import (DEVICES, FRAME_SIZES, N_ACTIONS, EpisodeData, FrameDataset, RecordConfig, policy_scores,
-                       split_episodes)
+from .breakout import (
+    DEVICES,
+    FRAME_SIZES,
+    N_ACTIONS,
+    EpisodeData,
+    FrameDataset,
+    RecordConfig,
+    policy_scores,
+    split_episodes,
+)
 from .breakout_objects import position_errors
 from .config import ATARI_APPENDIX, TARGETS, NotebookSpec, Param, ParameterError, torch_threads
 from .frame_models import ARCHITECTURE, DELTA_OUT_SCALE, FrameEnsemble, FrameModelConfig, predict_multi, rollout
@@ -31,10 +40,17 @@ def model_config(kind: str, p, frame_shape: tuple[int, int, int]) -> FrameModelC
     """The config of the ``one_step`` or ``multi_step`` model for resolved notebook parameters."""
     if kind not in MODELS:
         raise ParameterError(f"parameter 'kind' = {kind!r} is not allowed: expected one of {list(MODELS)}")
-    return FrameModelConfig(frame_shape=tuple(frame_shape), history=p.history, n_actions=N_ACTIONS,
-                            horizons=1 if kind == "one_step" else p.max_horizon, blocks=p.residual_blocks,
-                            unit=p.unit_size, latent=p.latent_size, final_conv=p.final_conv_size,
-                            target=p.target)
+    return FrameModelConfig(
+        frame_shape=tuple(frame_shape),
+        history=p.history,
+        n_actions=N_ACTIONS,
+        horizons=1 if kind == "one_step" else p.max_horizon,
+        blocks=p.residual_blocks,
+        unit=p.unit_size,
+        latent=p.latent_size,
+        final_conv=p.final_conv_size,
+        target=p.target,
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -45,11 +61,12 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise ParameterError("parameter 'device' = 'cuda' is not allowed here: no CUDA device is "
-                             "available; expected one of ['auto', 'cpu']")
+        raise ParameterError(
+            "parameter 'device' = 'cuda' is not allowed here: no CUDA device is "
+            "available; expected one of ['auto', 'cpu']"
+        )
     if name not in ("cpu", "cuda"):
-        raise ParameterError(f"parameter 'device' = {name!r} is not allowed: expected one of "
-                             "['auto', 'cpu', 'cuda']")
+        raise ParameterError(f"parameter 'device' = {name!r} is not allowed: expected one of ['auto', 'cpu', 'cuda']")
     return torch.device(name)
 
 
@@ -82,17 +99,25 @@ CURVE_POINTS, CURVE_STARTS = 12, 48
 
 
 @torch.no_grad()
-def _held_out_point(model: FrameEnsemble, kind: str, data: FrameDataset, starts: torch.Tensor,
-                    device: torch.device) -> list[list[float]]:
+def _held_out_point(
+    model: FrameEnsemble, kind: str, data: FrameDataset, starts: torch.Tensor, device: torch.device
+) -> list[list[float]]:
     frames, actions, targets = (t.to(device) for t in data.batch(starts))
     truth = targets.float() / 255.0
     model.eval()
     pred = predictions({kind: model}, _for_members(frames, model), _for_members(actions, model))
     model.train()
     mse = {k: ((v - truth) ** 2).flatten(3).mean(-1) for k, v in pred.items()}  # (S, B, n)
-    return [[seed, float(mse[kind][s, :, 0].mean()), float(mse[kind][s].mean()),
-             float(mse[REFERENCE][s, :, 0].mean()), float(mse[REFERENCE][s].mean())]
-            for s, seed in enumerate(model.seeds)]
+    return [
+        [
+            seed,
+            float(mse[kind][s, :, 0].mean()),
+            float(mse[kind][s].mean()),
+            float(mse[REFERENCE][s, :, 0].mean()),
+            float(mse[REFERENCE][s].mean()),
+        ]
+        for s, seed in enumerate(model.seeds)
+    ]
 
 
 def _for_members(x: torch.Tensor, model: FrameEnsemble) -> torch.Tensor:
@@ -100,9 +125,16 @@ def _for_members(x: torch.Tensor, model: FrameEnsemble) -> torch.Tensor:
     return x.expand(len(model), *x.shape)
 
 
-def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool = True,
-          checkpoint: str | Path | None = None, held_out: FrameDataset | None = None,
-          seeds: list[int] | None = None) -> tuple[FrameEnsemble, TrainResult]:
+def train(
+    kind: str,
+    data: FrameDataset,
+    p,
+    device: torch.device,
+    progress: bool = True,
+    checkpoint: str | Path | None = None,
+    held_out: FrameDataset | None = None,
+    seeds: list[int] | None = None,
+) -> tuple[FrameEnsemble, TrainResult]:
     """Train the ``one_step`` or ``multi_step`` model, one member per seed (``seeds``, else
     :func:`model_seeds`), by mean squared error.
 
@@ -121,14 +153,22 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
     seeds = model_seeds(p) if seeds is None else [int(s) for s in seeds]
     n = p.max_horizon
     batch_starts = p.batch_size * n
-    horizon = torch.ones(batch_starts, dtype=torch.long) if kind == "one_step" else \
-        torch.arange(batch_starts) % n + 1
+    horizon = torch.ones(batch_starts, dtype=torch.long) if kind == "one_step" else torch.arange(batch_starts) % n + 1
     width = int(horizon.max())
-    key = {"kind": kind, "config": asdict(cfg), "architecture": ARCHITECTURE, "delta_out_scale": DELTA_OUT_SCALE,
-           "data": data.source,
-           "episodes": data.episodes, "steps": p.train_steps, "batch_starts": batch_starts,
-           "horizons": horizon.tolist(), "lr": p.lr, "seeds": seeds,
-           "held_out": None if held_out is None else [held_out.episodes, CURVE_POINTS, CURVE_STARTS]}
+    key = {
+        "kind": kind,
+        "config": asdict(cfg),
+        "architecture": ARCHITECTURE,
+        "delta_out_scale": DELTA_OUT_SCALE,
+        "data": data.source,
+        "episodes": data.episodes,
+        "steps": p.train_steps,
+        "batch_starts": batch_starts,
+        "horizons": horizon.tolist(),
+        "lr": p.lr,
+        "seeds": seeds,
+        "held_out": None if held_out is None else [held_out.episodes, CURVE_POINTS, CURVE_STARTS],
+    }
     path = Path(checkpoint) if checkpoint is not None else Path(p.output_dir) / "checkpoints" / f"{kind}.pt"
     if path.exists() and not p.retrain:
         saved = torch.load(path, map_location=device, weights_only=True)
@@ -151,14 +191,16 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
     if device.type == "cuda":
         torch.cuda.synchronize()
     start = time.perf_counter()
-    bar = tqdm.tqdm(range(p.train_steps), desc=f"training {kind} ({S} seeds)", unit="update",
-                    disable=not progress, mininterval=10.0)
+    bar = tqdm.tqdm(
+        range(p.train_steps), desc=f"training {kind} ({S} seeds)", unit="update", disable=not progress, mininterval=10.0
+    )
     for step in bar:
         idx = data.starts[streams.bits("breakout-batch", step, shape=(batch_starts,)) % len(data.starts)]
         frames, actions, targets = data.batch(idx.flatten(), width)
         target = targets[rows, horizon.repeat(S) - 1]
-        frames, actions, target = (t.to(device, non_blocking=True).view(S, batch_starts, *t.shape[1:])
-                                   for t in (frames, actions, target))
+        frames, actions, target = (
+            t.to(device, non_blocking=True).view(S, batch_starts, *t.shape[1:]) for t in (frames, actions, target)
+        )
         pred = model(model.normalise(frames), actions, horizon_dev)
         # Oh et al.'s loss: squared error summed over a frame's pixels, here averaged over the start
         # states, each member its own. Not the per-pixel mean: its gradients are 1/pixels as large and
@@ -169,7 +211,7 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
         opt.step()
         losses[step] = per_seed.detach() / pixels  # logged per pixel, comparable with the held-out error
         if step % 100 == 99:
-            bar.set_postfix(mse=f"{losses[step - 99:step + 1].mean().item():.5f}", refresh=False)
+            bar.set_postfix(mse=f"{losses[step - 99 : step + 1].mean().item():.5f}", refresh=False)
         if curve_starts is not None and step + 1 in curve_at:
             t0 = time.perf_counter()
             curve += [[step + 1, *row] for row in _held_out_point(model, kind, held_out, curve_starts, device)]
@@ -177,10 +219,19 @@ def train(kind: str, data: FrameDataset, p, device: torch.device, progress: bool
     if device.type == "cuda":
         torch.cuda.synchronize()
     seconds = time.perf_counter() - start - curve_seconds
-    result = TrainResult(kind=kind, seeds=seeds, steps=p.train_steps, batch_starts=batch_starts,
-                         target_frames=batch_starts, seconds=seconds,
-                         frames_per_second=p.train_steps * batch_starts * S / seconds, device=str(device),
-                         threads=torch.get_num_threads(), losses=losses.cpu().tolist(), held_out=curve)
+    result = TrainResult(
+        kind=kind,
+        seeds=seeds,
+        steps=p.train_steps,
+        batch_starts=batch_starts,
+        target_frames=batch_starts,
+        seconds=seconds,
+        frames_per_second=p.train_steps * batch_starts * S / seconds,
+        device=str(device),
+        threads=torch.get_num_threads(),
+        losses=losses.cpu().tolist(),
+        held_out=curve,
+    )
     model.eval()
     save_torch({"key": _jsonable(key), "state": model.state_dict(), "result": asdict(result)}, path)
     return model, result
@@ -198,10 +249,22 @@ def _jsonable(obj: Any) -> Any:
 def throughput_table(results: Mapping[str, TrainResult]) -> pd.DataFrame:
     """One row per model: seeds, updates, target frames per update and seed, seconds, frames/s (all
     seeds together), device and threads."""
-    return pd.DataFrame([{"model": r.kind, "seeds": len(r.seeds), "updates": r.steps,
-                          "target_frames_per_update_and_seed": r.target_frames, "seconds": round(r.seconds, 1),
-                          "frames_per_second": round(r.frames_per_second, 1), "device": r.device,
-                          "threads": r.threads, "from_checkpoint": r.loaded} for r in results.values()])
+    return pd.DataFrame(
+        [
+            {
+                "model": r.kind,
+                "seeds": len(r.seeds),
+                "updates": r.steps,
+                "target_frames_per_update_and_seed": r.target_frames,
+                "seconds": round(r.seconds, 1),
+                "frames_per_second": round(r.frames_per_second, 1),
+                "device": r.device,
+                "threads": r.threads,
+                "from_checkpoint": r.loaded,
+            }
+            for r in results.values()
+        ]
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -214,19 +277,28 @@ def eval_starts(data: FrameDataset, count: int) -> torch.Tensor:
 
 
 @torch.no_grad()
-def predictions(models: Mapping[str, FrameEnsemble], frames: torch.Tensor, actions: torch.Tensor
-                ) -> dict[str, torch.Tensor]:
+def predictions(
+    models: Mapping[str, FrameEnsemble], frames: torch.Tensor, actions: torch.Tensor
+) -> dict[str, torch.Tensor]:
     """Each model's predictions (S, B, n, C, H, W) in pixels for the executed action sequence, from
     frames (S, B, k, C, H, W) and actions (S, B, n); the reference "copy last frame" likewise."""
-    out = {kind: rollout(m, frames, actions) if m.cfg.horizons == 1 else predict_multi(m, frames, actions)
-           for kind, m in models.items()}
+    out = {
+        kind: rollout(m, frames, actions) if m.cfg.horizons == 1 else predict_multi(m, frames, actions)
+        for kind, m in models.items()
+    }
     out[REFERENCE] = (frames[..., -1:, :, :, :].float() / 255.0).expand(*actions.shape, *frames.shape[-3:])
     return out
 
 
 @torch.no_grad()
-def evaluate(models: Mapping[str, FrameEnsemble], data: FrameDataset, starts: torch.Tensor, device: torch.device,
-             batch: int = 64, progress: bool = True) -> pd.DataFrame:
+def evaluate(
+    models: Mapping[str, FrameEnsemble],
+    data: FrameDataset,
+    starts: torch.Tensor,
+    device: torch.device,
+    batch: int = 64,
+    progress: bool = True,
+) -> pd.DataFrame:
     """Per-sample held-out error: one row per (seed, model, start, horizon): mse per pixel in [0, 1]²,
     and where the prediction puts the paddle and the ball against the true frame
     (``breakout_objects.position_errors``: native pixels). Every seed is evaluated on the same start
@@ -251,10 +323,20 @@ def evaluate(models: Mapping[str, FrameEnsemble], data: FrameDataset, starts: to
             for s in range(len(p_np)):
                 for l in range(n):
                     objects = position_errors(p_np[s, :, l], truth[:, l])
-                    for seed in (seeds if kind == REFERENCE else [seeds[s]]):
-                        rows.append(pd.DataFrame({"seed": seed, "model": kind, "start": chunk.numpy(),
-                                                  "episode": data.episode[chunk].numpy(), "horizon": l + 1,
-                                                  "mse": mse[s, :, l], **objects}))
+                    for seed in seeds if kind == REFERENCE else [seeds[s]]:
+                        rows.append(
+                            pd.DataFrame(
+                                {
+                                    "seed": seed,
+                                    "model": kind,
+                                    "start": chunk.numpy(),
+                                    "episode": data.episode[chunk].numpy(),
+                                    "horizon": l + 1,
+                                    "mse": mse[s, :, l],
+                                    **objects,
+                                }
+                            )
+                        )
     return pd.concat(rows, ignore_index=True)
 
 
@@ -280,8 +362,9 @@ def seed_means(episodes: pd.DataFrame) -> pd.DataFrame:
 
 def _model_order(df: pd.DataFrame) -> pd.DataFrame:
     order = {m: i for i, m in enumerate((*MODELS, REFERENCE))}
-    return df.sort_values(["model", "horizon"], key=lambda c: c.map(order) if c.name == "model" else c,
-                          ignore_index=True)
+    return df.sort_values(
+        ["model", "horizon"], key=lambda c: c.map(order) if c.name == "model" else c, ignore_index=True
+    )
 
 
 def summarise(episodes: pd.DataFrame) -> pd.DataFrame:
@@ -294,8 +377,11 @@ def summarise(episodes: pd.DataFrame) -> pd.DataFrame:
 def object_summary(episodes: pd.DataFrame) -> pd.DataFrame:
     """Per (model, horizon) and object metric: the mean over held-out episodes of the seeds' mean,
     with a 95% bootstrap interval over episodes (``runs`` = episodes, ``seeds`` = seeds)."""
-    long = seed_means(episodes).melt(id_vars=["episode", "model", "horizon"],
-                                     value_vars=["paddle_error", "ball_found_rate", "ball_error"], var_name="metric")
+    long = seed_means(episodes).melt(
+        id_vars=["episode", "model", "horizon"],
+        value_vars=["paddle_error", "ball_found_rate", "ball_error"],
+        var_name="metric",
+    )
     out = interval_table(long, ["metric", "model", "horizon"], "value", resamples=CURVE_RESAMPLES)
     return out.assign(seeds=episodes["seed"].nunique())
 
@@ -309,11 +395,16 @@ def training_summary(results: Mapping[str, TrainResult]) -> pd.DataFrame:
         curve = pd.DataFrame(r.held_out, columns=["update", "seed", "h1", "mean", "ref_h1", "ref_mean"])
         for s, seed in enumerate(r.seeds):
             c = curve[curve["seed"] == seed]
-            rows.append({"model": kind, "seed": seed,
-                         "train_mse_first_10pc": losses[:max(1, r.steps // 10), s].mean(),
-                         "train_mse_last_5pc": losses[-max(1, r.steps // 20):, s].mean(),
-                         "held_out_h1_vs_copy_first": (c["h1"] / c["ref_h1"]).iloc[0] if len(c) else np.nan,
-                         "held_out_h1_vs_copy_last": (c["h1"] / c["ref_h1"]).iloc[-1] if len(c) else np.nan})
+            rows.append(
+                {
+                    "model": kind,
+                    "seed": seed,
+                    "train_mse_first_10pc": losses[: max(1, r.steps // 10), s].mean(),
+                    "train_mse_last_5pc": losses[-max(1, r.steps // 20) :, s].mean(),
+                    "held_out_h1_vs_copy_first": (c["h1"] / c["ref_h1"]).iloc[0] if len(c) else np.nan,
+                    "held_out_h1_vs_copy_last": (c["h1"] / c["ref_h1"]).iloc[-1] if len(c) else np.nan,
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -324,8 +415,11 @@ def trained_table(episodes: pd.DataFrame) -> pd.DataFrame:
     """Per model and seed: held-out error at h = 1 (mean over episodes) over copying the last frame's,
     and whether it reaches ``TRAINED`` (at most half of it)."""
     at1 = episodes[episodes["horizon"] == 1].groupby(["seed", "model"])["mse"].mean().unstack()
-    rows = [{"model": kind, "seed": seed, "h1_vs_copy_last": at1.loc[seed, kind] / at1.loc[seed, REFERENCE]}
-            for kind in MODELS for seed in at1.index]
+    rows = [
+        {"model": kind, "seed": seed, "h1_vs_copy_last": at1.loc[seed, kind] / at1.loc[seed, REFERENCE]}
+        for kind in MODELS
+        for seed in at1.index
+    ]
     out = pd.DataFrame(rows)
     return out.assign(trained=out["h1_vs_copy_last"] <= TRAINED)
 
@@ -339,10 +433,15 @@ def trained_check(episodes: pd.DataFrame) -> str:
     for kind, g in table.groupby("model", sort=False):
         ratios = ", ".join(f"{r:.2f}" for r in g["h1_vs_copy_last"])
         k, n = int(g["trained"].sum()), len(g)
-        verdict = ("trained on every seed" if k == n else
-                   f"NOT trained on {n - k} of {n} seeds at this preset (above {TRAINED} x): its claims are weak evidence")
-        lines.append(f"{kind}: held-out error at h = 1 is {ratios} x copying the last frame (seeds "
-                     f"{', '.join(str(s) for s in g['seed'])}): {verdict}.")
+        verdict = (
+            "trained on every seed"
+            if k == n
+            else f"NOT trained on {n - k} of {n} seeds at this preset (above {TRAINED} x): its claims are weak evidence"
+        )
+        lines.append(
+            f"{kind}: held-out error at h = 1 is {ratios} x copying the last frame (seeds "
+            f"{', '.join(str(s) for s in g['seed'])}): {verdict}."
+        )
     return "\n".join(lines)
 
 
@@ -352,15 +451,25 @@ def claims_by_seed(episodes: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for seed, g in [("all", episodes), *episodes.groupby("seed")]:
         table = claims.evaluate("03_breakout", {"episode_errors": g})
-        rows += [{"claim_id": r.claim_id, "seed": seed, "estimate": r.estimate, "verdict": r.verdict}
-                 for r in table.itertuples()]
+        rows += [
+            {"claim_id": r.claim_id, "seed": seed, "estimate": r.estimate, "verdict": r.verdict}
+            for r in table.itertuples()
+        ]
     wide = pd.DataFrame(rows).pivot(index="claim_id", columns="seed", values=["estimate", "verdict"])
     return wide.reindex(columns=["all", *sorted(episodes["seed"].unique())], level=1)
 
 
 @torch.no_grad()
-def examples(models: Mapping[str, FrameEnsemble], data: FrameDataset, starts: torch.Tensor, rows: int,
-             horizon: int, device: torch.device, seed: int, member: int = 0) -> dict[str, Any]:
+def examples(
+    models: Mapping[str, FrameEnsemble],
+    data: FrameDataset,
+    starts: torch.Tensor,
+    rows: int,
+    horizon: int,
+    device: torch.device,
+    seed: int,
+    member: int = 0,
+) -> dict[str, Any]:
     """Example rows for Fig. 6: input frame, true frame h steps on, both models' h-step predictions by
     the models of seed number ``member``.
 
@@ -370,19 +479,28 @@ def examples(models: Mapping[str, FrameEnsemble], data: FrameDataset, starts: to
     ball = data.objects[:, 3]
     pool = starts[(ball[starts + horizon] == 1)]
     pool = pool if len(pool) >= rows else starts
-    pick = pool[torch.from_numpy(np.sort(np.random.default_rng([seed, 6]).choice(len(pool), min(rows, len(pool)),
-                                                                                 replace=False)))]
+    pick = pool[
+        torch.from_numpy(
+            np.sort(np.random.default_rng([seed, 6]).choice(len(pool), min(rows, len(pool)), replace=False))
+        )
+    ]
     frames, actions, targets = (t.to(device) for t in data.batch(pick, horizon))
     S = len(next(iter(models.values())))
     preds = predictions(models, frames.expand(S, *frames.shape), actions.expand(S, *actions.shape))
     to_np = lambda x: x.cpu().numpy()  # noqa: E731
-    return {"start": to_np(pick), "horizon": horizon, "seed": next(iter(models.values())).seeds[member],
-            "input": to_np(frames[:, -1].float() / 255.0), "true": to_np(targets[:, -1].float() / 255.0),
-            **{kind: to_np(preds[kind][member, :, -1]) for kind in MODELS}}
+    return {
+        "start": to_np(pick),
+        "horizon": horizon,
+        "seed": next(iter(models.values())).seeds[member],
+        "input": to_np(frames[:, -1].float() / 255.0),
+        "true": to_np(targets[:, -1].float() / 255.0),
+        **{kind: to_np(preds[kind][member, :, -1]) for kind in MODELS},
+    }
 
 
-def train_both(data: FrameDataset, p, device: torch.device, progress: bool = True,
-               held_out: FrameDataset | None = None) -> tuple[dict[str, FrameEnsemble], dict[str, TrainResult]]:
+def train_both(
+    data: FrameDataset, p, device: torch.device, progress: bool = True, held_out: FrameDataset | None = None
+) -> tuple[dict[str, FrameEnsemble], dict[str, TrainResult]]:
     """Train (or load) the one-step and the multi-step model under the same budget, each with its
     held-out learning curve when ``held_out`` is given.
 
@@ -396,9 +514,11 @@ def train_both(data: FrameDataset, p, device: torch.device, progress: bool = Tru
     if device.type != "cpu" or threads < 2:
         out = {kind: train(kind, data, p, device, progress=progress, held_out=held_out) for kind in kinds}
     else:
+
         def one(kind: str):
             with torch_threads(threads // 2):  # a thread's own intra-op setting, then the process's again
                 return train(kind, data, p, device, progress=progress, held_out=held_out)
+
         with torch_threads(threads // 2), ThreadPoolExecutor(len(kinds)) as pool:
             futures = {kind: pool.submit(one, kind) for kind in kinds}
             out = {kind: f.result() for kind, f in futures.items()}
@@ -407,11 +527,29 @@ def train_both(data: FrameDataset, p, device: torch.device, progress: bool = Tru
 
 def size_table(p, paper: Mapping[str, Any]) -> pd.DataFrame:
     """This run's data and model sizes beside the paper preset's (what a smaller preset shrinks)."""
-    names = ["episodes", "test_episodes", "max_episode_steps", "frame_size", "grayscale", "history",
-             "max_horizon", "target", "residual_blocks", "unit_size", "latent_size", "final_conv_size", "batch_size",
-             "lr", "train_steps"]
-    return pd.DataFrame([{"parameter": n, "paper preset": paper[n], "this run": getattr(p, n),
-                          "same": paper[n] == getattr(p, n)} for n in names])
+    names = [
+        "episodes",
+        "test_episodes",
+        "max_episode_steps",
+        "frame_size",
+        "grayscale",
+        "history",
+        "max_horizon",
+        "target",
+        "residual_blocks",
+        "unit_size",
+        "latent_size",
+        "final_conv_size",
+        "batch_size",
+        "lr",
+        "train_steps",
+    ]
+    return pd.DataFrame(
+        [
+            {"parameter": n, "paper preset": paper[n], "this run": getattr(p, n), "same": paper[n] == getattr(p, n)}
+            for n in names
+        ]
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -419,9 +557,16 @@ def size_table(p, paper: Mapping[str, Any]) -> pd.DataFrame:
 # --------------------------------------------------------------------------------------------
 def record_config(p) -> RecordConfig:
     """The recording parameters of a resolved notebook run (train and held-out together)."""
-    return RecordConfig(episodes=p.episodes + p.test_episodes, max_episode_steps=p.max_episode_steps,
-                        epsilon=p.epsilon, frame_skip=p.frame_skip, sticky_prob=p.sticky_prob,
-                        frame_size=p.frame_size, grayscale=p.grayscale, seed=p.seed)
+    return RecordConfig(
+        episodes=p.episodes + p.test_episodes,
+        max_episode_steps=p.max_episode_steps,
+        epsilon=p.epsilon,
+        frame_skip=p.frame_skip,
+        sticky_prob=p.sticky_prob,
+        frame_size=p.frame_size,
+        grayscale=p.grayscale,
+        seed=p.seed,
+    )
 
 
 _A = ATARI_APPENDIX
@@ -431,8 +576,9 @@ SPEC = NotebookSpec(
     params=(
         Param("episodes", "int", "training episodes recorded (the paper: 100)", minimum=1),
         Param("test_episodes", "int", "held-out episodes recorded besides them", minimum=1),
-        Param("max_episode_steps", "int", "cap on an episode's steps; None: play to game over",
-              minimum=1, nullable=True),
+        Param(
+            "max_episode_steps", "int", "cap on an episode's steps; None: play to game over", minimum=1, nullable=True
+        ),
         Param("epsilon", "float", "ε of the ε-greedy controller that records the data", minimum=0),
         Param("frame_skip", "int", "emulator frames per step (v5 default 4)", minimum=1),
         Param("sticky_prob", "float", "sticky-action probability (v5 default 0.25; ours 0)", minimum=0),
@@ -440,14 +586,22 @@ SPEC = NotebookSpec(
         Param("grayscale", "bool", "one luminance channel instead of RGB"),
         Param("history", "int", "stacked input frames (Oh et al.: 4)", minimum=1),
         Param("max_horizon", "int", "n: steps predicted ahead", minimum=1),
-        Param("target", "str", "decoder output: the frame (absolute, Oh et al.) or its change from "
-                               "the last input frame (delta)", TARGETS),
+        Param(
+            "target",
+            "str",
+            "decoder output: the frame (absolute, Oh et al.) or its change from the last input frame (delta)",
+            TARGETS,
+        ),
         Param("residual_blocks", "int", "down- and up-sampling residual blocks (paper: 4)", minimum=1),
         Param("unit_size", "int", "residual unit channels (paper: 128)", minimum=1),
         Param("latent_size", "int", "latent and gate factors (paper: 2048)", minimum=1),
         Param("final_conv_size", "int", "channels of the last up-sampling block (paper: 32)", minimum=1),
-        Param("batch_size", "int", "start states per horizon per update: an update holds "
-                                   "batch_size x max_horizon (paper: 4)", minimum=1),
+        Param(
+            "batch_size",
+            "int",
+            "start states per horizon per update: an update holds batch_size x max_horizon (paper: 4)",
+            minimum=1,
+        ),
         Param("lr", "float", "Adam step size, the same for both models (paper: 1e-4)", minimum=0),
         Param("train_steps", "int", "updates per model, the same for both", minimum=1),
         Param("seeds", "int", "models trained per kind, one per seed, in lockstep", minimum=1),
@@ -459,23 +613,90 @@ SPEC = NotebookSpec(
         Param("rebuild_data", "bool", "record again if the cache was made with other parameters"),
     ),
     presets={
-        "smoke": dict(seed=0, episodes=2, test_episodes=1, max_episode_steps=120, epsilon=0.05,
-                      frame_skip=4, sticky_prob=0.0, frame_size="32x32", grayscale=True, history=4,
-                      max_horizon=4, target="delta", residual_blocks=3, unit_size=8, latent_size=64,
-                      final_conv_size=8, batch_size=1, lr=5e-4, train_steps=20, seeds=2, eval_starts=24,
-                      random_episodes=2, example_rows=2, device="auto", retrain=False, rebuild_data=False),
-        "quick": dict(seed=0, episodes=10, test_episodes=4, max_episode_steps=2000, epsilon=0.05,
-                      frame_skip=4, sticky_prob=0.0, frame_size="64x64", grayscale=True, history=4,
-                      max_horizon=10, target="delta", residual_blocks=3, unit_size=16, latent_size=512,
-                      final_conv_size=8, batch_size=1, lr=1e-3, train_steps=2000, seeds=3, eval_starts=400,
-                      random_episodes=10, example_rows=2, device="auto", retrain=False, rebuild_data=False),
-        "paper": dict(seed=0, episodes=100, test_episodes=10, max_episode_steps=None, epsilon=0.05,
-                      frame_skip=4, sticky_prob=0.0, frame_size="210x160", grayscale=False, history=4,
-                      max_horizon=10, target="absolute", residual_blocks=_A.down_sampling_residual_blocks,
-                      unit_size=_A.residual_unit_size, latent_size=_A.latent_size,
-                      final_conv_size=_A.final_conv_size, batch_size=_A.batch_size, lr=_A.adam_lr,
-                      train_steps=200_000, seeds=3, eval_starts=5000, random_episodes=30, example_rows=2,
-                      device="auto", retrain=False, rebuild_data=False),
+        "smoke": dict(
+            seed=0,
+            episodes=2,
+            test_episodes=1,
+            max_episode_steps=120,
+            epsilon=0.05,
+            frame_skip=4,
+            sticky_prob=0.0,
+            frame_size="32x32",
+            grayscale=True,
+            history=4,
+            max_horizon=4,
+            target="delta",
+            residual_blocks=3,
+            unit_size=8,
+            latent_size=64,
+            final_conv_size=8,
+            batch_size=1,
+            lr=5e-4,
+            train_steps=20,
+            seeds=2,
+            eval_starts=24,
+            random_episodes=2,
+            example_rows=2,
+            device="auto",
+            retrain=False,
+            rebuild_data=False,
+        ),
+        "quick": dict(
+            seed=0,
+            episodes=10,
+            test_episodes=4,
+            max_episode_steps=2000,
+            epsilon=0.05,
+            frame_skip=4,
+            sticky_prob=0.0,
+            frame_size="64x64",
+            grayscale=True,
+            history=4,
+            max_horizon=10,
+            target="delta",
+            residual_blocks=3,
+            unit_size=16,
+            latent_size=512,
+            final_conv_size=8,
+            batch_size=1,
+            lr=1e-3,
+            train_steps=2000,
+            seeds=3,
+            eval_starts=400,
+            random_episodes=10,
+            example_rows=2,
+            device="auto",
+            retrain=False,
+            rebuild_data=False,
+        ),
+        "paper": dict(
+            seed=0,
+            episodes=100,
+            test_episodes=10,
+            max_episode_steps=None,
+            epsilon=0.05,
+            frame_skip=4,
+            sticky_prob=0.0,
+            frame_size="210x160",
+            grayscale=False,
+            history=4,
+            max_horizon=10,
+            target="absolute",
+            residual_blocks=_A.down_sampling_residual_blocks,
+            unit_size=_A.residual_unit_size,
+            latent_size=_A.latent_size,
+            final_conv_size=_A.final_conv_size,
+            batch_size=_A.batch_size,
+            lr=_A.adam_lr,
+            train_steps=200_000,
+            seeds=3,
+            eval_starts=5000,
+            random_episodes=30,
+            example_rows=2,
+            device="auto",
+            retrain=False,
+            rebuild_data=False,
+        ),
     },
 )
 
@@ -483,21 +704,25 @@ SPEC = NotebookSpec(
 def check_params(p) -> None:
     """Checks that span parameters (SPEC checks each alone); raises ParameterError."""
     if p.sticky_prob > 1:
-        raise ParameterError(f"parameter 'sticky_prob' = {p.sticky_prob!r} is not allowed: expected a "
-                             "probability in [0, 1]")
+        raise ParameterError(
+            f"parameter 'sticky_prob' = {p.sticky_prob!r} is not allowed: expected a probability in [0, 1]"
+        )
     if p.epsilon > 1:
-        raise ParameterError(f"parameter 'epsilon' = {p.epsilon!r} is not allowed: expected a "
-                             "probability in [0, 1]")
+        raise ParameterError(f"parameter 'epsilon' = {p.epsilon!r} is not allowed: expected a probability in [0, 1]")
     if p.max_episode_steps is not None and p.max_episode_steps < p.history + p.max_horizon:
-        raise ParameterError(f"parameter 'max_episode_steps' = {p.max_episode_steps!r} is not allowed: "
-                             f"expected >= history + max_horizon = {p.history + p.max_horizon}")
+        raise ParameterError(
+            f"parameter 'max_episode_steps' = {p.max_episode_steps!r} is not allowed: "
+            f"expected >= history + max_horizon = {p.history + p.max_horizon}"
+        )
 
 
 def train_test(data: EpisodeData, p) -> tuple[FrameDataset, FrameDataset]:
     """The training and held-out datasets, split by whole episodes (seeded by ``p.seed``)."""
     train_ids, test_ids = split_episodes(data.n_episodes, p.test_episodes, p.seed)
-    return (FrameDataset(data, train_ids, p.history, p.max_horizon),
-            FrameDataset(data, test_ids, p.history, p.max_horizon))
+    return (
+        FrameDataset(data, train_ids, p.history, p.max_horizon),
+        FrameDataset(data, test_ids, p.history, p.max_horizon),
+    )
 
 
 def score_table(data: EpisodeData, p) -> pd.DataFrame:
@@ -507,10 +732,18 @@ def score_table(data: EpisodeData, p) -> pd.DataFrame:
     """
     cfg = record_config(p)
     random = policy_scores("random", p.random_episodes, cfg, seed=p.seed)
-    rows = [("controller (ε-greedy, recorded data)", data.scores, data.lengths()),
-            ("uniform random", random, None)]
-    return pd.DataFrame([{"policy": name, "episodes": len(s), "mean_score": float(np.mean(s)),
-                          "std_score": float(np.std(s)), "min_score": float(np.min(s)),
-                          "max_score": float(np.max(s)),
-                          "mean_steps": float(np.mean(lengths)) if lengths is not None else np.nan}
-                         for name, s, lengths in rows])
+    rows = [("controller (ε-greedy, recorded data)", data.scores, data.lengths()), ("uniform random", random, None)]
+    return pd.DataFrame(
+        [
+            {
+                "policy": name,
+                "episodes": len(s),
+                "mean_score": float(np.mean(s)),
+                "std_score": float(np.std(s)),
+                "min_score": float(np.min(s)),
+                "max_score": float(np.max(s)),
+                "mean_steps": float(np.mean(lengths)) if lengths is not None else np.nan,
+            }
+            for name, s, lengths in rows
+        ]
+    )

@@ -7,6 +7,7 @@ occupies rows 189–192 and 16 columns, the ball 4 rows × 2 columns, the play a
 walls is columns 8–151, and the bricks end at row 92. The ball is searched for between the bricks
 and the paddle (rows 94–187); in the brick rows or on the paddle it is reported as not found.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,8 +25,9 @@ def ram_positions(objects: np.ndarray) -> pd.DataFrame:
     """The RAM's truth as centres in native pixels, from ``EpisodeData.objects`` rows
     (paddle centre column, ball centre column, ball top row, ball in play)."""
     o = np.asarray(objects, dtype=float)
-    return pd.DataFrame({"paddle_x": o[:, 0] - 0.5, "ball_x": o[:, 1] - 0.5, "ball_y": o[:, 2] + 1.5,
-                         "ball_in_play": o[:, 3] > 0})
+    return pd.DataFrame(
+        {"paddle_x": o[:, 0] - 0.5, "ball_x": o[:, 1] - 0.5, "ball_y": o[:, 2] + 1.5, "ball_in_play": o[:, 3] > 0}
+    )
 
 
 def _inside(lo: int, hi: int, native: int, size: int) -> slice:
@@ -72,13 +74,19 @@ def locate(frames: np.ndarray) -> pd.DataFrame:
     ball_y, ball_x, found = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=bool)
     for i in range(n):
         r0, c0 = max(peak_r[i] - hr, 0), max(peak_c[i] - hc, 0)
-        win = play[i, r0:peak_r[i] + hr + 1, c0:peak_c[i] + hc + 1]
+        win = play[i, r0 : peak_r[i] + hr + 1, c0 : peak_c[i] + hc + 1]
         total = win.sum()
         if total >= FOUND * light:
-            rr, cc = np.mgrid[r0:r0 + win.shape[0], c0:c0 + win.shape[1]]
+            rr, cc = np.mgrid[r0 : r0 + win.shape[0], c0 : c0 + win.shape[1]]
             ball_y[i], ball_x[i], found[i] = (win * rr).sum() / total, (win * cc).sum() / total, True
-    return pd.DataFrame({"paddle_x": _to_native(paddle_x, NATIVE[1], W), "ball_x": _to_native(ball_x, NATIVE[1], W),
-                         "ball_y": _to_native(ball_y, NATIVE[0], H), "ball_found": found})
+    return pd.DataFrame(
+        {
+            "paddle_x": _to_native(paddle_x, NATIVE[1], W),
+            "ball_x": _to_native(ball_x, NATIVE[1], W),
+            "ball_y": _to_native(ball_y, NATIVE[0], H),
+            "ball_found": found,
+        }
+    )
 
 
 def position_errors(predicted: np.ndarray, true: np.ndarray) -> pd.DataFrame:
@@ -92,6 +100,11 @@ def position_errors(predicted: np.ndarray, true: np.ndarray) -> pd.DataFrame:
     p, t = locate(predicted), locate(true)
     both = p["ball_found"] & t["ball_found"]
     dist = np.hypot(p["ball_x"] - t["ball_x"], p["ball_y"] - t["ball_y"])
-    return pd.DataFrame({"paddle_error": (p["paddle_x"] - t["paddle_x"]).abs().astype(np.float64),
-                         "ball_in_true": t["ball_found"], "ball_found": both,
-                         "ball_error": dist.where(both)})
+    return pd.DataFrame(
+        {
+            "paddle_error": (p["paddle_x"] - t["paddle_x"]).abs().astype(np.float64),
+            "ball_in_true": t["ball_found"],
+            "ball_found": both,
+            "ball_error": dist.where(both),
+        }
+    )

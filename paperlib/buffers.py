@@ -1,4 +1,5 @@
 """Replay buffers for a population: one circular buffer per run, stored as stacked tensors."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -42,8 +43,9 @@ class Windows:
     where a run's buffer holds no window of that length yet (its loss weight is then zero).
     """
 
-    def __init__(self, buffer: "PopulationBuffer", start: torch.Tensor, length: torch.Tensor,
-                 max_len: int, valid: torch.Tensor):
+    def __init__(
+        self, buffer: "PopulationBuffer", start: torch.Tensor, length: torch.Tensor, max_len: int, valid: torch.Tensor
+    ):
         self._buffer, self._slot, self.length, self.max_len, self.valid = buffer, start, length, max_len, valid
         runs = torch.arange(buffer.runs)[:, None, None] * buffer.capacity
         self._first = runs + start  # flat index of s_t
@@ -163,8 +165,9 @@ class PopulationBuffer:
             self._starts[key] = self._pack(valid)
         return self._starts[key]
 
-    def _draw(self, packed: torch.Tensor, count: torch.Tensor, streams: RunStreams, key: tuple,
-              batch: int) -> torch.Tensor:
+    def _draw(
+        self, packed: torch.Tensor, count: torch.Tensor, streams: RunStreams, key: tuple, batch: int
+    ) -> torch.Tensor:
         """``batch`` slots per run and group, uniformly among each group's packed slots: (R, G, B)."""
         u = streams.uniform(key[0], *key[1:], shape=(packed.shape[1], batch), dtype=torch.float64)
         k = (u * count[..., None]).long().clamp_(max=self.capacity - 1)  # the k-th valid slot
@@ -191,8 +194,9 @@ class PopulationBuffer:
         """(R, C) True for slots holding a transition."""
         return torch.arange(self.capacity)[None, :] < self.size[:, None]
 
-    def sample_windows(self, streams: RunStreams, key: tuple, lengths: torch.Tensor, batch: int,
-                       max_len: int | None = None) -> Windows:
+    def sample_windows(
+        self, streams: RunStreams, key: tuple, lengths: torch.Tensor, batch: int, max_len: int | None = None
+    ) -> Windows:
         """Sample ``batch`` windows per run and per window length, uniformly among valid starts.
 
         ``key`` = (stream name, counters...) addresses the draw, e.g. ("critic", episode, batch).
@@ -210,8 +214,9 @@ class PopulationBuffer:
             occ = self.occupied()
             self._starts["outcome"] = self._pack(torch.stack([occ & self.terminal, occ & ~self.terminal], 1))
         packed, count = self._starts["outcome"]
-        return Windows(self, self._draw(packed, count, streams, key, batch), torch.ones(2, dtype=torch.int64),
-                       1, count > 0)
+        return Windows(
+            self, self._draw(packed, count, streams, key, batch), torch.ones(2, dtype=torch.int64), 1, count > 0
+        )
 
     def terminal_counts(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Per run, the stored transitions into a terminal state and the others, (R,) each."""

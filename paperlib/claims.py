@@ -12,6 +12,7 @@ threshold (zero), is *contradicted* when it lies on the other side, and is *unde
 contains the threshold. Fewer than ``MIN_UNITS`` units: *not testable*. Rule "exact" (the theory
 notebook's exact arithmetic): the largest (or smallest) value over the units against a tolerance.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -25,8 +26,28 @@ from .stats import LEVEL, bootstrap_ci, seed_of
 
 MIN_UNITS = 3  # a bootstrap over fewer units is not an interval estimate
 VERDICTS = ("holds", "undecided", "contradicted", "not testable", "missing")
-COLUMNS = ["notebook", "claim_id", "env_id", "scope", "description", "statistic", "unit", "direction", "threshold",
-           "rule", "level", "estimate", "low", "high", "runs", "verdict", "holds", "detail", "why", "paper"]
+COLUMNS = [
+    "notebook",
+    "claim_id",
+    "env_id",
+    "scope",
+    "description",
+    "statistic",
+    "unit",
+    "direction",
+    "threshold",
+    "rule",
+    "level",
+    "estimate",
+    "low",
+    "high",
+    "runs",
+    "verdict",
+    "holds",
+    "detail",
+    "why",
+    "paper",
+]
 SCOPES = ("all episodes", "second half")  # 01_accuracy: the paper's AUC, and the episodes after the midpoint
 SHORT_OVER = 4  # Acrobot's "short horizons": 2 <= h <= H // SHORT_OVER
 SMALL_PLANNING_HORIZON = 3  # Acrobot's "small values of horizon" in planning: n <= 3
@@ -74,25 +95,58 @@ class Claim:
         v = np.asarray(s.values, dtype=float)
         # An exact check counts an infinite value (e.g. no fixed point) against the claim.
         v = v[~np.isnan(v)] if self.rule == "exact" else v[np.isfinite(v)]
-        base = {"notebook": self.notebook, "claim_id": self.claim_id, "env_id": env_id, "scope": self.scope,
-                "description": self.description, "statistic": self.statistic, "unit": self.unit,
-                "direction": self.direction, "threshold": self.threshold, "rule": self.rule, "runs": len(v),
-                "detail": s.detail, "why": self.why, "paper": self.paper}
+        base = {
+            "notebook": self.notebook,
+            "claim_id": self.claim_id,
+            "env_id": env_id,
+            "scope": self.scope,
+            "description": self.description,
+            "statistic": self.statistic,
+            "unit": self.unit,
+            "direction": self.direction,
+            "threshold": self.threshold,
+            "rule": self.rule,
+            "runs": len(v),
+            "detail": s.detail,
+            "why": self.why,
+            "paper": self.paper,
+        }
         if self.rule == "exact":
             if len(v) == 0:
-                return {**base, "level": np.nan, "estimate": np.nan, "low": np.nan, "high": np.nan,
-                        "verdict": "not testable", "holds": False}
+                return {
+                    **base,
+                    "level": np.nan,
+                    "estimate": np.nan,
+                    "low": np.nan,
+                    "high": np.nan,
+                    "verdict": "not testable",
+                    "holds": False,
+                }
             est = float(v.max() if self.direction == "<" else v.min())
             ok = est < self.threshold if self.direction == "<" else est > self.threshold
-            return {**base, "level": np.nan, "estimate": est, "low": est, "high": est,
-                    "verdict": "holds" if ok else "contradicted", "holds": bool(ok)}
+            return {
+                **base,
+                "level": np.nan,
+                "estimate": est,
+                "low": est,
+                "high": est,
+                "verdict": "holds" if ok else "contradicted",
+                "holds": bool(ok),
+            }
         level = 1 - (1 - LEVEL) / s.comparisons
         est, low, high = bootstrap_ci(v, level=level, seed=seed_of(self.claim_id, env_id))
         if len(v) < MIN_UNITS:
             low = high = np.nan
         verdict = decide(low, high, self.direction, self.threshold, len(v))
-        return {**base, "level": level, "estimate": est, "low": low, "high": high, "verdict": verdict,
-                "holds": verdict == "holds"}
+        return {
+            **base,
+            "level": level,
+            "estimate": est,
+            "low": low,
+            "high": high,
+            "verdict": verdict,
+            "holds": verdict == "holds",
+        }
 
 
 def decide(low: float, high: float, direction: str, threshold: float, units: int) -> str:
@@ -165,52 +219,153 @@ def _survival_weighted(t: Tables) -> dict[str, Sample]:
     return {"": Sample(t["termination"].query("termination_model == 'exact'")["max_rel_error"].to_numpy())}
 
 
-def _theory(claim_id: str, paper: str, description: str, statistic: str, unit: str, direction: str,
-            threshold: float, measure, reads: str) -> Claim:
-    return Claim(f"theory.{claim_id}", "00_theory", paper, description, statistic, unit, direction, measure,
-                 reads=(reads,), scope="exact arithmetic", rule="exact", threshold=threshold)
+def _theory(
+    claim_id: str,
+    paper: str,
+    description: str,
+    statistic: str,
+    unit: str,
+    direction: str,
+    threshold: float,
+    measure,
+    reads: str,
+) -> Claim:
+    return Claim(
+        f"theory.{claim_id}",
+        "00_theory",
+        paper,
+        description,
+        statistic,
+        unit,
+        direction,
+        measure,
+        reads=(reads,),
+        scope="exact arithmetic",
+        rule="exact",
+        threshold=threshold,
+    )
 
 
 THEORY = (
-    _theory("deterministic_decomposition", "(Section 3.2) the multi-step decomposition equals the composition "
-            "T^n(s, s', pi) in a deterministic MDP",
-            "deterministic MDPs: multi-step decomposition = composition", "max |decomposition - composition|",
-            "approximation x horizon", "<", EXACT_TOL, _composition_deterministic, "composition_summary"),
-    _theory("sequence_probabilities", "(Section 3.2) Pr(a_0..a_{n-1} | s, pi) is a distribution over action "
-            "sequences", "Pr(a_0..a_n-1 | s, pi) sums to 1 over action sequences", "max |sum - 1|",
-            "kappa x approximation x horizon", "<", EXACT_TOL, _probabilities, "composition_summary"),
-    _theory("stochastic_gap", "(Section 3.2) the decomposition is an approximation ('≈') when T is stochastic",
-            "stochastic MDPs: a deterministic-model decomposition has a gap at every kappa > 0",
-            "smallest over kappa > 0 of the largest TV gap (mean over MDPs)", "kappa", ">", 1e-6, _stochastic_gap, "composition_summary"),
-    _theory("exact_joint", "(Section 3.2) keeping the joint Pr(sequence, s_i | s) makes the sum exact",
-            "the sum over action sequences is exact with the joint kept", "max |diff|", "kappa x horizon",
-            "<", EXACT_TOL, _exact_joint, "composition_summary"),
-    _theory("compounding_bound", "(Section 1) errors of a composed one-step model compound: e_n <= eps sum K^i",
-            "composed one-step error <= eps * sum_{i<n} K^i", "max (error - bound)", "system x horizon", "<",
-            1e-15, _within_bound, "compounding_error"),
-    _theory("composed_exceeds_direct", "(Section 1) a composed one-step model is worse than direct n-step models "
-            "of the same one-step error", "composed one-step error > direct models' error at the largest horizon",
-            "one-step error - multi-step error", "system", ">", 0.0, _composed_exceeds, "compounding_error"),
-    _theory("gamma_n_fixed_point", "(Algorithm 1, our derivation) a gamma^n bootstrap has Q^pi as fixed point",
-            "gamma^n bootstrap: the fixed point is Q^pi", "max |fixed point - Q^pi|", "horizon", "<", EXACT_TOL,
-            _gamma_n, "bootstrap_fixed_points"),
-    _theory("paper_exponent_biased", "(Algorithm 1 as printed) G = sum gamma^i r_i + gamma^(n-1) Q(s_n, a_n)",
-            "the printed gamma^(n-1) bootstrap does not have Q^pi as fixed point for n >= 2",
-            "min |fixed point - Q^pi|", "horizon", ">", 1e-6, _paper_exponent, "bootstrap_fixed_points"),
-    _theory("no_termination_runaway", "(not in the paper) rollouts without a termination model",
-            "without termination the fixed point is 1/(1-gamma) for every (s, a)", "max |Q (1-gamma) - 1|",
-            "horizon", "<", 1e-8, _no_termination, "termination"),
-    _theory("survival_weighted", "(not in the paper) rollouts weighted by survival (1 - p_terminate)",
-            "survival-weighted bootstrap: the fixed point is Q^pi", "max relative error", "horizon", "<", 1e-9,
-            _survival_weighted, "termination"),
+    _theory(
+        "deterministic_decomposition",
+        "(Section 3.2) the multi-step decomposition equals the composition T^n(s, s', pi) in a deterministic MDP",
+        "deterministic MDPs: multi-step decomposition = composition",
+        "max |decomposition - composition|",
+        "approximation x horizon",
+        "<",
+        EXACT_TOL,
+        _composition_deterministic,
+        "composition_summary",
+    ),
+    _theory(
+        "sequence_probabilities",
+        "(Section 3.2) Pr(a_0..a_{n-1} | s, pi) is a distribution over action sequences",
+        "Pr(a_0..a_n-1 | s, pi) sums to 1 over action sequences",
+        "max |sum - 1|",
+        "kappa x approximation x horizon",
+        "<",
+        EXACT_TOL,
+        _probabilities,
+        "composition_summary",
+    ),
+    _theory(
+        "stochastic_gap",
+        "(Section 3.2) the decomposition is an approximation ('≈') when T is stochastic",
+        "stochastic MDPs: a deterministic-model decomposition has a gap at every kappa > 0",
+        "smallest over kappa > 0 of the largest TV gap (mean over MDPs)",
+        "kappa",
+        ">",
+        1e-6,
+        _stochastic_gap,
+        "composition_summary",
+    ),
+    _theory(
+        "exact_joint",
+        "(Section 3.2) keeping the joint Pr(sequence, s_i | s) makes the sum exact",
+        "the sum over action sequences is exact with the joint kept",
+        "max |diff|",
+        "kappa x horizon",
+        "<",
+        EXACT_TOL,
+        _exact_joint,
+        "composition_summary",
+    ),
+    _theory(
+        "compounding_bound",
+        "(Section 1) errors of a composed one-step model compound: e_n <= eps sum K^i",
+        "composed one-step error <= eps * sum_{i<n} K^i",
+        "max (error - bound)",
+        "system x horizon",
+        "<",
+        1e-15,
+        _within_bound,
+        "compounding_error",
+    ),
+    _theory(
+        "composed_exceeds_direct",
+        "(Section 1) a composed one-step model is worse than direct n-step models of the same one-step error",
+        "composed one-step error > direct models' error at the largest horizon",
+        "one-step error - multi-step error",
+        "system",
+        ">",
+        0.0,
+        _composed_exceeds,
+        "compounding_error",
+    ),
+    _theory(
+        "gamma_n_fixed_point",
+        "(Algorithm 1, our derivation) a gamma^n bootstrap has Q^pi as fixed point",
+        "gamma^n bootstrap: the fixed point is Q^pi",
+        "max |fixed point - Q^pi|",
+        "horizon",
+        "<",
+        EXACT_TOL,
+        _gamma_n,
+        "bootstrap_fixed_points",
+    ),
+    _theory(
+        "paper_exponent_biased",
+        "(Algorithm 1 as printed) G = sum gamma^i r_i + gamma^(n-1) Q(s_n, a_n)",
+        "the printed gamma^(n-1) bootstrap does not have Q^pi as fixed point for n >= 2",
+        "min |fixed point - Q^pi|",
+        "horizon",
+        ">",
+        1e-6,
+        _paper_exponent,
+        "bootstrap_fixed_points",
+    ),
+    _theory(
+        "no_termination_runaway",
+        "(not in the paper) rollouts without a termination model",
+        "without termination the fixed point is 1/(1-gamma) for every (s, a)",
+        "max |Q (1-gamma) - 1|",
+        "horizon",
+        "<",
+        1e-8,
+        _no_termination,
+        "termination",
+    ),
+    _theory(
+        "survival_weighted",
+        "(not in the paper) rollouts weighted by survival (1 - p_terminate)",
+        "survival-weighted bootstrap: the fixed point is Q^pi",
+        "max relative error",
+        "horizon",
+        "<",
+        1e-9,
+        _survival_weighted,
+        "termination",
+    ),
 )
 
 
 # --------------------------------------------------------------------------------------------
 # 01_accuracy: per-run AUC of each model and horizon ("auc_runs": env_id, model, horizon, run, scope, auc).
 # --------------------------------------------------------------------------------------------
-def _log_ratio(auc: pd.DataFrame, scope: str, horizons: Callable[[int], list[int]],
-               env_ids: tuple[str, ...] | None = None) -> dict[str, Sample]:
+def _log_ratio(
+    auc: pd.DataFrame, scope: str, horizons: Callable[[int], list[int]], env_ids: tuple[str, ...] | None = None
+) -> dict[str, Sample]:
     """Per run: mean over the horizons in range of log(one-step AUC / multi-step AUC); > 0: multi-step better."""
     out = {}
     for env_id, a in auc[auc["scope"] == scope].groupby("env_id"):
@@ -238,28 +393,43 @@ def short_horizons(H: int) -> list[int]:
     return list(range(2, H // SHORT_OVER + 1))
 
 
-_SCOPE_WHY = {"all episodes": "the paper's AUC: every episode weighs the same, the first ones included",
-              "second half": "the paper's AUC weighs the first episodes, when the longest multi-step functions have "
-                             "seen few windows of their length, as much as the last; this scope leaves them out"}
+_SCOPE_WHY = {
+    "all episodes": "the paper's AUC: every episode weighs the same, the first ones included",
+    "second half": "the paper's AUC weighs the first episodes, when the longest multi-step functions have "
+    "seen few windows of their length, as much as the last; this scope leaves them out",
+}
 
 
 def _accuracy(scope: str) -> tuple[Claim, ...]:
     tag = "all" if scope == "all episodes" else "second_half"
     return (
-        Claim(f"accuracy.long_horizon.{tag}", "01_accuracy",
-              "The multi-step model generally performed better than the one-step model, other than when the "
-              "horizon was short in the Acrobot problem.",
-              "multi-step more accurate at long horizons (h > H/2)",
-              "mean over h > H/2 of log(AUC one-step / AUC multi-step)", "run", ">",
-              lambda t: _log_ratio(t["auc_runs"], scope, long_horizons), reads=("auc_runs",), scope=scope,
-              why=_SCOPE_WHY[scope]),
-        Claim(f"accuracy.acrobot_short.{tag}", "01_accuracy",
-              "... other than when the horizon was short in the Acrobot problem.",
-              "Acrobot: one-step more accurate at short horizons (2 <= h <= H/4)",
-              "mean over 2 <= h <= H/4 of log(AUC one-step / AUC multi-step)", "run", "<",
-              lambda t: _log_ratio(t["auc_runs"], scope, short_horizons, ("Acrobot-v1",)), reads=("auc_runs",),
-              scope=scope,
-              why=short_horizons.__doc__),
+        Claim(
+            f"accuracy.long_horizon.{tag}",
+            "01_accuracy",
+            "The multi-step model generally performed better than the one-step model, other than when the "
+            "horizon was short in the Acrobot problem.",
+            "multi-step more accurate at long horizons (h > H/2)",
+            "mean over h > H/2 of log(AUC one-step / AUC multi-step)",
+            "run",
+            ">",
+            lambda t: _log_ratio(t["auc_runs"], scope, long_horizons),
+            reads=("auc_runs",),
+            scope=scope,
+            why=_SCOPE_WHY[scope],
+        ),
+        Claim(
+            f"accuracy.acrobot_short.{tag}",
+            "01_accuracy",
+            "... other than when the horizon was short in the Acrobot problem.",
+            "Acrobot: one-step more accurate at short horizons (2 <= h <= H/4)",
+            "mean over 2 <= h <= H/4 of log(AUC one-step / AUC multi-step)",
+            "run",
+            "<",
+            lambda t: _log_ratio(t["auc_runs"], scope, short_horizons, ("Acrobot-v1",)),
+            reads=("auc_runs",),
+            scope=scope,
+            why=short_horizons.__doc__,
+        ),
     )
 
 
@@ -284,8 +454,11 @@ def _multi_vs_model_free(t: Tables) -> dict[str, Sample]:
             out[env_id] = Sample(np.array([]), "needs multi_step and model_free")
             continue
         best = max(ms, key=lambda h: table[("multi_step", h)].mean())
-        out[env_id] = Sample((table[("multi_step", best)] - table[("model_free", 0)]).to_numpy(),
-                             f"best multi-step n = {best} of {ms}", comparisons=len(ms))
+        out[env_id] = Sample(
+            (table[("multi_step", best)] - table[("model_free", 0)]).to_numpy(),
+            f"best multi-step n = {best} of {ms}",
+            comparisons=len(ms),
+        )
     return out
 
 
@@ -328,35 +501,72 @@ def _inverted_u(t: Tables) -> dict[str, Sample]:
         if not interior:
             out[env_id] = Sample(np.array([]), "needs at least 3 multi-step horizons")
             continue
-        best = max(interior, key=lambda h: table[("multi_step", h)].mean())
-        col = lambda h: table[("multi_step", h)].to_numpy()  # noqa: E731
-        out[env_id] = Sample(np.minimum(col(best) - col(ms[0]), col(best) - col(ms[-1])),
-                             f"best interior n* = {best}; ends n = {ms[0]}, {ms[-1]}", comparisons=len(interior))
+        best = max(interior, key=lambda h: table[("multi_step", h)].mean())  # noqa: B023 (used at once)
+        col = lambda h: table[("multi_step", h)].to_numpy()  # noqa: E731, B023 (used at once)
+        out[env_id] = Sample(
+            np.minimum(col(best) - col(ms[0]), col(best) - col(ms[-1])),
+            f"best interior n* = {best}; ends n = {ms[0]}, {ms[-1]}",
+            comparisons=len(interior),
+        )
     return out
 
 
-_PLANNING_SENTENCE = ("planning with the multi-step model was clearly more effective than model-free baselines, "
-                      "and outperformed the one-step model except in the Acrobot domain and for small values of "
-                      "horizon.")
+_PLANNING_SENTENCE = (
+    "planning with the multi-step model was clearly more effective than model-free baselines, "
+    "and outperformed the one-step model except in the Acrobot domain and for small values of "
+    "horizon."
+)
 PLANNING = (
-    Claim("planning.multi_beats_model_free", "02_planning", _PLANNING_SENTENCE,
-          "multi-step planning beats model-free", "AUC(multi_step, best n) - AUC(model_free)", "run", ">",
-          _multi_vs_model_free, reads=("auc_runs",), why="the best n is picked from the same data: Bonferroni over the horizons"),
-    Claim("planning.multi_beats_one_step", "02_planning", _PLANNING_SENTENCE,
-          "multi-step planning beats one-step planning (n >= 2; Acrobot n > 3)",
-          "mean over n in scope of AUC(multi_step, n) - AUC(one_step, n)", "run", ">", _multi_vs_one, reads=("auc_runs",),
-          why=planning_scope.__doc__),
-    Claim("planning.one_step_below_model_free", "02_planning",
-          "When planning with a one-step model, it was difficult to even outperform model-free learners, unless "
-          "when we carefully chose the prediction horizon.",
-          "one-step planning below model-free (mean over horizons)",
-          "mean over n of AUC(one_step, n) - AUC(model_free)", "run", "<", _one_vs_model_free, reads=("auc_runs",),
-          why="the paper's sentence is a claim of absence: an undecided verdict does not contradict it, an interval "
-              "above zero does; it holds only where one-step planning is measurably worse"),
-    Claim("planning.inverted_u", "02_planning", "We also observed an inverted-U shape with respect to prediction "
-          "horizon.", "multi-step AUC is an inverted U in n",
-          "min(AUC(n*) - AUC(n_min), AUC(n*) - AUC(n_max)), n* the best interior horizon", "run", ">",
-          _inverted_u, reads=("auc_runs",), why="n* is picked from the same data: Bonferroni over the interior horizons"),
+    Claim(
+        "planning.multi_beats_model_free",
+        "02_planning",
+        _PLANNING_SENTENCE,
+        "multi-step planning beats model-free",
+        "AUC(multi_step, best n) - AUC(model_free)",
+        "run",
+        ">",
+        _multi_vs_model_free,
+        reads=("auc_runs",),
+        why="the best n is picked from the same data: Bonferroni over the horizons",
+    ),
+    Claim(
+        "planning.multi_beats_one_step",
+        "02_planning",
+        _PLANNING_SENTENCE,
+        "multi-step planning beats one-step planning (n >= 2; Acrobot n > 3)",
+        "mean over n in scope of AUC(multi_step, n) - AUC(one_step, n)",
+        "run",
+        ">",
+        _multi_vs_one,
+        reads=("auc_runs",),
+        why=planning_scope.__doc__,
+    ),
+    Claim(
+        "planning.one_step_below_model_free",
+        "02_planning",
+        "When planning with a one-step model, it was difficult to even outperform model-free learners, unless "
+        "when we carefully chose the prediction horizon.",
+        "one-step planning below model-free (mean over horizons)",
+        "mean over n of AUC(one_step, n) - AUC(model_free)",
+        "run",
+        "<",
+        _one_vs_model_free,
+        reads=("auc_runs",),
+        why="the paper's sentence is a claim of absence: an undecided verdict does not contradict it, an interval "
+        "above zero does; it holds only where one-step planning is measurably worse",
+    ),
+    Claim(
+        "planning.inverted_u",
+        "02_planning",
+        "We also observed an inverted-U shape with respect to prediction horizon.",
+        "multi-step AUC is an inverted U in n",
+        "min(AUC(n*) - AUC(n_min), AUC(n*) - AUC(n_max)), n* the best interior horizon",
+        "run",
+        ">",
+        _inverted_u,
+        reads=("auc_runs",),
+        why="n* is picked from the same data: Bonferroni over the interior horizons",
+    ),
 )
 
 
@@ -365,11 +575,15 @@ PLANNING = (
 # --------------------------------------------------------------------------------------------
 BREAKOUT_ENV = "ALE/Breakout-v5"
 EARLY = [1, 2, 3]  # "performs well for the first 3 time steps"
-BREAKOUT_SENTENCE = ("the one-step model performs well for the first 3 time steps, but then becomes inaccurate very "
-                     "quickly. ... The multi-step models' error is much lower than that of the one-step model, "
-                     "although the models increase in error slightly as the horizon increases.")
-OBJECTS_SENTENCE = ("Rollouts using the one-step model did not accurately capture ball and paddle location ... "
-                    "the multi-step model accurately predicted the location of the paddle (and sometimes the ball).")
+BREAKOUT_SENTENCE = (
+    "the one-step model performs well for the first 3 time steps, but then becomes inaccurate very "
+    "quickly. ... The multi-step models' error is much lower than that of the one-step model, "
+    "although the models increase in error slightly as the horizon increases."
+)
+OBJECTS_SENTENCE = (
+    "Rollouts using the one-step model did not accurately capture ball and paddle location ... "
+    "the multi-step model accurately predicted the location of the paddle (and sometimes the ball)."
+)
 LogError = Callable[[str, list[int]], np.ndarray]  # (model, horizons) -> per episode mean (log) value
 
 
@@ -379,8 +593,9 @@ def _good_early(log_error: LogError, n: int) -> np.ndarray:
 
 def _degrades(log_error: LogError, n: int) -> np.ndarray:
     long = long_horizons(n)
-    return ((log_error("one_step", long) - log_error("copy_last", long))
-            - (log_error("one_step", EARLY) - log_error("copy_last", EARLY)))
+    return (log_error("one_step", long) - log_error("copy_last", long)) - (
+        log_error("one_step", EARLY) - log_error("copy_last", EARLY)
+    )
 
 
 def _multi_lower(log_error: LogError, n: int) -> np.ndarray:
@@ -388,8 +603,9 @@ def _multi_lower(log_error: LogError, n: int) -> np.ndarray:
 
 
 def _grows_slowly(log_error: LogError, n: int) -> np.ndarray:
-    return ((log_error("one_step", [n]) - log_error("one_step", [1]))
-            - (log_error("multi_step", [n]) - log_error("multi_step", [1])))
+    return (log_error("one_step", [n]) - log_error("one_step", [1])) - (
+        log_error("multi_step", [n]) - log_error("multi_step", [1])
+    )
 
 
 def _paddle_closer(mean: LogError, n: int) -> np.ndarray:
@@ -400,10 +616,16 @@ def _ball_found_more(mean: LogError, n: int) -> np.ndarray:
     return mean("multi_step", long_horizons(n)) - mean("one_step", long_horizons(n))
 
 
-def _breakout_claim(claim_id: str, description: str, statistic: str,
-                    per_episode: Callable[[LogError, int], np.ndarray], value: str = "mse",
-                    paper: str = BREAKOUT_SENTENCE) -> Claim:
+def _breakout_claim(
+    claim_id: str,
+    description: str,
+    statistic: str,
+    per_episode: Callable[[LogError, int], np.ndarray],
+    value: str = "mse",
+    paper: str = BREAKOUT_SENTENCE,
+) -> Claim:
     """A claim on per-episode means of ``value`` (``mse``: of its log) over sets of horizons."""
+
     def measure(t: Tables) -> dict[str, Sample]:
         e = t["episode_errors"]
         n = int(e["horizon"].max())
@@ -420,25 +642,61 @@ def _breakout_claim(claim_id: str, description: str, statistic: str,
         seeds = e["seed"].nunique() if "seed" in e else 1
         return {BREAKOUT_ENV: Sample(values, f"n = {n}; long horizons {n // 2 + 1}..{n}; mean over {seeds} seed(s)")}
 
-    return Claim(f"breakout.{claim_id}", "03_breakout", paper, description, statistic,
-                 "held-out episode", ">", measure, reads=("episode_errors",), scope="held-out episodes")
+    return Claim(
+        f"breakout.{claim_id}",
+        "03_breakout",
+        paper,
+        description,
+        statistic,
+        "held-out episode",
+        ">",
+        measure,
+        reads=("episode_errors",),
+        scope="held-out episodes",
+    )
 
 
 BREAKOUT = (
-    _breakout_claim("one_step_good_early", "one-step model beats copying the last frame at h = 1..3",
-                    "mean over h = 1..3 of log(copy-last error / one-step error)", _good_early),
-    _breakout_claim("one_step_degrades", "one-step error relative to copy-last rises from h = 1..3 to long horizons",
-                    "mean over h > n/2 of log(one-step / copy-last) minus the same over h = 1..3", _degrades),
-    _breakout_claim("multi_step_lower", "multi-step error lower than one-step at long horizons (h > n/2)",
-                    "mean over h > n/2 of log(one-step error / multi-step error)", _multi_lower),
-    _breakout_claim("multi_step_grows_slowly", "multi-step error grows less from h = 1 to h = n than one-step",
-                    "log(one-step(n) / one-step(1)) - log(multi-step(n) / multi-step(1))", _grows_slowly),
-    _breakout_claim("paddle_multi_closer", "multi-step predictions put the paddle closer to where it is (h > n/2)",
-                    "mean over h > n/2 of one-step minus multi-step paddle error (native pixels)", _paddle_closer,
-                    value="paddle_error", paper=OBJECTS_SENTENCE),
-    _breakout_claim("ball_multi_found_more", "multi-step predictions show the ball more often (h > n/2)",
-                    "mean over h > n/2 of multi-step minus one-step fraction of true balls found in the prediction",
-                    _ball_found_more, value="ball_found_rate", paper=OBJECTS_SENTENCE),
+    _breakout_claim(
+        "one_step_good_early",
+        "one-step model beats copying the last frame at h = 1..3",
+        "mean over h = 1..3 of log(copy-last error / one-step error)",
+        _good_early,
+    ),
+    _breakout_claim(
+        "one_step_degrades",
+        "one-step error relative to copy-last rises from h = 1..3 to long horizons",
+        "mean over h > n/2 of log(one-step / copy-last) minus the same over h = 1..3",
+        _degrades,
+    ),
+    _breakout_claim(
+        "multi_step_lower",
+        "multi-step error lower than one-step at long horizons (h > n/2)",
+        "mean over h > n/2 of log(one-step error / multi-step error)",
+        _multi_lower,
+    ),
+    _breakout_claim(
+        "multi_step_grows_slowly",
+        "multi-step error grows less from h = 1 to h = n than one-step",
+        "log(one-step(n) / one-step(1)) - log(multi-step(n) / multi-step(1))",
+        _grows_slowly,
+    ),
+    _breakout_claim(
+        "paddle_multi_closer",
+        "multi-step predictions put the paddle closer to where it is (h > n/2)",
+        "mean over h > n/2 of one-step minus multi-step paddle error (native pixels)",
+        _paddle_closer,
+        value="paddle_error",
+        paper=OBJECTS_SENTENCE,
+    ),
+    _breakout_claim(
+        "ball_multi_found_more",
+        "multi-step predictions show the ball more often (h > n/2)",
+        "mean over h > n/2 of multi-step minus one-step fraction of true balls found in the prediction",
+        _ball_found_more,
+        value="ball_found_rate",
+        paper=OBJECTS_SENTENCE,
+    ),
 )
 
 CLAIMS: tuple[Claim, ...] = THEORY + ACCURACY + PLANNING + BREAKOUT
@@ -455,8 +713,11 @@ def evaluate(notebook: str, tables: Tables, available_only: bool = False) -> pd.
     """Every claim of ``notebook`` on its summaries: one row per (claim, domain). A claim whose tables
     are absent gets a "missing" row, or is left out with ``available_only`` (a notebook's section
     that has computed only some of its tables so far)."""
-    frames = [c.evaluate(tables) for c in claims_for(notebook)
-              if not available_only or all(name in tables for name in c.reads)]
+    frames = [
+        c.evaluate(tables)
+        for c in claims_for(notebook)
+        if not available_only or all(name in tables for name in c.reads)
+    ]
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=COLUMNS)
 
 
@@ -476,8 +737,10 @@ def format_claims(table: pd.DataFrame, numbers: bool = True) -> str:
             if r.rule == "exact":
                 line += f": {r.statistic} = {r.estimate:.3g} ({r.direction} {r.threshold:g})"
             else:
-                line += (f": {r.statistic} = {r.estimate:.3g}, {r.level:.1%} CI [{r.low:.3g}, {r.high:.3g}] over "
-                         f"{r.runs} {r.unit}s")
+                line += (
+                    f": {r.statistic} = {r.estimate:.3g}, {r.level:.1%} CI [{r.low:.3g}, {r.high:.3g}] over "
+                    f"{r.runs} {r.unit}s"
+                )
         elif numbers:
             line += f": {r.runs} {r.unit}s{'; ' + r.detail if r.detail else ''}"
         lines.append(line)
@@ -521,24 +784,50 @@ def previous_verdicts(notebook: str, tables: Tables) -> pd.DataFrame:
                     sig[h] = 1 if lo > 0 else -1 if hi < 0 else 0
                 long = [sig[h] for h in long_horizons(H)]
                 if scope == "all episodes":
-                    rows.append({"claim_id": f"accuracy.long_horizon.{tag}", "env_id": env_id,
-                                 "rule": "1: significant at every h > H/2", "held": all(s == 1 for s in long)})
-                rows.append({"claim_id": f"accuracy.long_horizon.{tag}", "env_id": env_id,
-                             "rule": "2: significant at a majority of h > H/2, against at none",
-                             "held": sum(s == 1 for s in long) > len(long) / 2 and not any(s == -1 for s in long)})
+                    rows.append(
+                        {
+                            "claim_id": f"accuracy.long_horizon.{tag}",
+                            "env_id": env_id,
+                            "rule": "1: significant at every h > H/2",
+                            "held": all(s == 1 for s in long),
+                        }
+                    )
+                rows.append(
+                    {
+                        "claim_id": f"accuracy.long_horizon.{tag}",
+                        "env_id": env_id,
+                        "rule": "2: significant at a majority of h > H/2, against at none",
+                        "held": sum(s == 1 for s in long) > len(long) / 2 and not any(s == -1 for s in long),
+                    }
+                )
                 if env_id.startswith("Acrobot"):
-                    rows.append({"claim_id": f"accuracy.acrobot_short.{tag}", "env_id": env_id,
-                                 "rule": "1-2: one-step significantly better at h = 1", "held": sig[1] == -1})
+                    rows.append(
+                        {
+                            "claim_id": f"accuracy.acrobot_short.{tag}",
+                            "env_id": env_id,
+                            "rule": "1-2: one-step significantly better at h = 1",
+                            "held": sig[1] == -1,
+                        }
+                    )
     elif notebook == "02_planning":
-        for claim, holds_if in ((PLANNING[0], "above"), (PLANNING[1], "above"), (PLANNING[2], "not above"),
-                                (PLANNING[3], "above")):
+        for claim, holds_if in (
+            (PLANNING[0], "above"),
+            (PLANNING[1], "above"),
+            (PLANNING[2], "not above"),
+            (PLANNING[3], "above"),
+        ):
             for env_id, s in claim.measure(tables).items():
                 if len(s.values) < 2:
                     continue
                 _, lo, _ = _t_interval(np.asarray(s.values, float), 1 - (1 - LEVEL) / s.comparisons)
-                rows.append({"claim_id": claim.claim_id, "env_id": env_id,
-                             "rule": "1: t interval" + ("; holds unless above 0" if holds_if == "not above" else ""),
-                             "held": bool(lo > 0) if holds_if == "above" else not lo > 0})
+                rows.append(
+                    {
+                        "claim_id": claim.claim_id,
+                        "env_id": env_id,
+                        "rule": "1: t interval" + ("; holds unless above 0" if holds_if == "not above" else ""),
+                        "held": bool(lo > 0) if holds_if == "above" else not lo > 0,
+                    }
+                )
     out = pd.DataFrame(rows, columns=["claim_id", "env_id", "rule", "held"])
     out["verdict"] = np.where(out["held"].astype(bool), "holds", "does not hold")
     return out.drop(columns="held")

@@ -1,4 +1,5 @@
 """Command line: `paperlib list`, `paperlib reproduce` (the notebooks in order under papermill), tuning sweeps."""
+
 from __future__ import annotations
 
 import argparse
@@ -11,12 +12,22 @@ from typing import Sequence
 
 from .config import CONTROL_ENV_IDS, PRESETS, NotebookSpec, ParameterError, default_preset, output_root
 from .planning import CRITICS
-from .planning_experiment import (REWARD_CHECK_LRS, REWARD_CHECK_RUNS, TUNING_EPISODES, TUNING_HORIZON,
-                                  TUNING_RUNS_PER_LR)
+from .planning_experiment import (
+    REWARD_CHECK_LRS,
+    REWARD_CHECK_RUNS,
+    TUNING_EPISODES,
+    TUNING_HORIZON,
+    TUNING_RUNS_PER_LR,
+)
 
 # Notebook order is the paper's order; each module holds its notebook's spec as SPEC.
-NOTEBOOK_MODULES: tuple[str, ...] = ("paperlib.theory", "paperlib.experiments", "paperlib.planning_experiment",
-                                     "paperlib.breakout_experiment", "paperlib.report")
+NOTEBOOK_MODULES: tuple[str, ...] = (
+    "paperlib.theory",
+    "paperlib.experiments",
+    "paperlib.planning_experiment",
+    "paperlib.breakout_experiment",
+    "paperlib.report",
+)
 
 
 def notebook_specs() -> list[NotebookSpec]:
@@ -57,8 +68,7 @@ def cmd_list(_: argparse.Namespace) -> int:
     return 0
 
 
-def run_notebook(spec: NotebookSpec, preset: str, parameters: dict, output_dir: Path,
-                 log_output: bool = True) -> Path:
+def run_notebook(spec: NotebookSpec, preset: str, parameters: dict, output_dir: Path, log_output: bool = True) -> Path:
     """Execute one notebook with papermill; the executed copy lands atomically in output_dir."""
     import papermill
 
@@ -67,8 +77,15 @@ def run_notebook(spec: NotebookSpec, preset: str, parameters: dict, output_dir: 
     partial = output_dir / f".{spec.name}.running.ipynb"
     params = dict(parameters, preset=preset, output_dir=str(output_dir))
     try:
-        papermill.execute_notebook(str(spec.path), str(partial), parameters=params, kernel_name="python3",
-                                   progress_bar=True, log_output=log_output, cwd=str(spec.path.parent))
+        papermill.execute_notebook(
+            str(spec.path),
+            str(partial),
+            parameters=params,
+            kernel_name="python3",
+            progress_bar=True,
+            log_output=log_output,
+            cwd=str(spec.path.parent),
+        )
     except BaseException:
         failed = output_dir / f"{spec.name}.failed.ipynb"
         if partial.exists():
@@ -125,14 +142,18 @@ def _run_jobs(jobs: list, preset: str, workers: int, log_output: bool, base: Pat
 
     pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_one_thread)
     try:
-        futures = {pool.submit(_run_job, spec.name, job, preset, out, False): (spec.name, subdir)
-                   for spec, job, subdir, out in _longest_first(jobs, base)}
+        futures = {
+            pool.submit(_run_job, spec.name, job, preset, out, False): (spec.name, subdir)
+            for spec, job, subdir, out in _longest_first(jobs, base)
+        }
         print(f"\n=== {len(jobs)} notebook runs at preset {preset!r}, {workers} at a time", flush=True)
         for done, future in enumerate(as_completed(futures), 1):
             name, subdir = futures[future]
             seconds = future.result()
-            print(f"=== [{done}/{len(jobs)}] {name}" + (f" [{subdir}]" if subdir else "")
-                  + f" done in {seconds:.0f} s", flush=True)
+            print(
+                f"=== [{done}/{len(jobs)}] {name}" + (f" [{subdir}]" if subdir else "") + f" done in {seconds:.0f} s",
+                flush=True,
+            )
             _record_timings(base, [(name, subdir, seconds)], workers=workers)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
@@ -176,11 +197,16 @@ def cmd_tune_critic(args: argparse.Namespace) -> int:
     from .results import save_csv
 
     table = tune_critic_lr(args.env_id, args.critic, args.episodes, args.runs_per_lr, args.horizon)
-    print(f"{args.env_id}, critic {args.critic}: critic step sizes on tuning seeds (base {TUNING_SEED})\n"
-          f"{table.to_string(index=False)}")
+    print(
+        f"{args.env_id}, critic {args.critic}: critic step sizes on tuning seeds (base {TUNING_SEED})\n"
+        f"{table.to_string(index=False)}"
+    )
     episodes = int(table["episodes"].iloc[0])
-    default = (episodes == TUNING_EPISODES[args.env_id] and args.runs_per_lr == TUNING_RUNS_PER_LR
-               and args.horizon == TUNING_HORIZON)
+    default = (
+        episodes == TUNING_EPISODES[args.env_id]
+        and args.runs_per_lr == TUNING_RUNS_PER_LR
+        and args.horizon == TUNING_HORIZON
+    )
     name = f"critic_lr_{args.env_id}_{args.critic}_{episodes}ep_{args.runs_per_lr}x_n{args.horizon}.csv"
     path = _tuning_output(args, tuning_path(args.env_id, args.critic) if default else None, name)
     save_csv(table, path, vars(args) | {"func": None})
@@ -195,8 +221,11 @@ def cmd_check_reward_lr(args: argparse.Namespace) -> int:
     table = reward_lr_check(args.env_id, args.lrs, args.episodes, args.runs)
     print(table.to_string(index=False))
     episodes = int(table["episodes"].iloc[0])
-    default = (tuple(args.lrs) == REWARD_CHECK_LRS and args.runs == REWARD_CHECK_RUNS
-               and episodes == TUNING_EPISODES[args.env_id] // 2)
+    default = (
+        tuple(args.lrs) == REWARD_CHECK_LRS
+        and args.runs == REWARD_CHECK_RUNS
+        and episodes == TUNING_EPISODES[args.env_id] // 2
+    )
     name = f"reward_lr_{args.env_id}_{episodes}ep_{args.runs}x.csv"
     path = _tuning_output(args, reward_lr_path(args.env_id) if default else None, name)
     save_csv(table, path, vars(args) | {"func": None})
@@ -226,33 +255,55 @@ def build_parser() -> argparse.ArgumentParser:
     p_list = sub.add_parser("list", help="notebooks, their parameters and presets")
     p_list.set_defaults(func=cmd_list)
     p_rep = sub.add_parser("reproduce", help="run the notebooks in order under papermill")
-    p_rep.add_argument("--preset", default=default_preset(), choices=PRESETS,
-                       help="smoke: seconds per notebook; quick: every notebook in about 31 min on 2 cores "
-                            "(--workers 2, measured before 03_breakout's 3 seeds); paper: appendix settings and 50 runs")
+    p_rep.add_argument(
+        "--preset",
+        default=default_preset(),
+        choices=PRESETS,
+        help="smoke: seconds per notebook; quick: every notebook in about 31 min on 2 cores "
+        "(--workers 2, measured before 03_breakout's 3 seeds); paper: appendix settings and 50 runs",
+    )
     p_rep.add_argument("--only", nargs="+", metavar="NOTEBOOK", help="run only these notebooks (by name)")
     p_rep.add_argument("--output-dir", help="root of the results (default: outputs/)")
     p_rep.add_argument("--quiet", action="store_true", help="do not stream the notebooks' own output")
-    p_rep.add_argument("--workers", type=_positive, default=1,
-                       help="notebook runs at a time, each on one thread (default 1: in order, PyTorch's threads)")
+    p_rep.add_argument(
+        "--workers",
+        type=_positive,
+        default=1,
+        help="notebook runs at a time, each on one thread (default 1: in order, PyTorch's threads)",
+    )
     p_rep.set_defaults(func=cmd_reproduce)
     p_tune = sub.add_parser("tune-critic", help="sweep the appendix's critic step sizes on tuning seeds")
     p_tune.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)
-    p_tune.add_argument("--critic", default="model_free", choices=CRITICS,
-                        help="the critic target whose step size is tuned (default: model_free)")
-    p_tune.add_argument("--horizon", type=_positive, default=TUNING_HORIZON,
-                        help=f"horizon n of the n-step and model-based targets (default {TUNING_HORIZON})")
+    p_tune.add_argument(
+        "--critic",
+        default="model_free",
+        choices=CRITICS,
+        help="the critic target whose step size is tuned (default: model_free)",
+    )
+    p_tune.add_argument(
+        "--horizon",
+        type=_positive,
+        default=TUNING_HORIZON,
+        help=f"horizon n of the n-step and model-based targets (default {TUNING_HORIZON})",
+    )
     p_tune.add_argument("--episodes", type=_positive, help="episodes per run (default: the domain's tuning budget)")
     p_tune.add_argument("--runs-per-lr", type=_positive, default=TUNING_RUNS_PER_LR)
-    p_tune.add_argument("--output-dir", help="root of the results (default: the committed outputs/tuning/planning/ "
-                                             "for the default sweep, $PAPERLIB_OUTPUT_ROOT/tuning/ otherwise)")
+    p_tune.add_argument(
+        "--output-dir",
+        help="root of the results (default: the committed outputs/tuning/planning/ "
+        "for the default sweep, $PAPERLIB_OUTPUT_ROOT/tuning/ otherwise)",
+    )
     p_tune.set_defaults(func=cmd_tune_critic)
     p_rew = sub.add_parser("check-reward-lr", help="does the appendix's reward step size train under Adam?")
     p_rew.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)
     p_rew.add_argument("--lrs", type=float, nargs="+", default=list(REWARD_CHECK_LRS))
     p_rew.add_argument("--episodes", type=_positive, help="episodes per run (default: half the tuning budget)")
     p_rew.add_argument("--runs", type=_positive, default=REWARD_CHECK_RUNS)
-    p_rew.add_argument("--output-dir", help="root of the results (default: the committed outputs/tuning/ for the "
-                                            "default check, $PAPERLIB_OUTPUT_ROOT/tuning/ otherwise)")
+    p_rew.add_argument(
+        "--output-dir",
+        help="root of the results (default: the committed outputs/tuning/ for the "
+        "default check, $PAPERLIB_OUTPUT_ROOT/tuning/ otherwise)",
+    )
     p_rew.set_defaults(func=cmd_check_reward_lr)
     return parser
 

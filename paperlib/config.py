@@ -1,4 +1,5 @@
 """Typed configuration: the paper's appendix tables as data, presets, and notebook-parameter validation."""
+
 from __future__ import annotations
 
 import os
@@ -48,39 +49,78 @@ class ControlHyperparams:
 APPENDIX: dict[str, ControlHyperparams] = {
     "CartPole-v1": ControlHyperparams(
         gamma=0.9999,
-        critic_hidden_layers=1, critic_hidden=64, critic_lrs=(0.1, 0.05, 0.025, 0.01),
-        critic_batches_per_episode=20, critic_batch_size=32,
-        actor_hidden_layers=1, actor_hidden=64, actor_lr=0.005,
-        actor_batches_per_episode=1, actor_batch_size="length of episode",
-        transition_hidden_layers=1, transition_hidden=64, transition_lr=0.001,
-        transition_batches_per_episode=100, transition_batch_size=128,
-        reward_hidden_layers=1, reward_hidden=128, reward_lr=0.1,
-        reward_batches_per_episode=10, reward_batch_size=128,
-        buffer_size=8000, target_update_episodes=1,
+        critic_hidden_layers=1,
+        critic_hidden=64,
+        critic_lrs=(0.1, 0.05, 0.025, 0.01),
+        critic_batches_per_episode=20,
+        critic_batch_size=32,
+        actor_hidden_layers=1,
+        actor_hidden=64,
+        actor_lr=0.005,
+        actor_batches_per_episode=1,
+        actor_batch_size="length of episode",
+        transition_hidden_layers=1,
+        transition_hidden=64,
+        transition_lr=0.001,
+        transition_batches_per_episode=100,
+        transition_batch_size=128,
+        reward_hidden_layers=1,
+        reward_hidden=128,
+        reward_lr=0.1,
+        reward_batches_per_episode=10,
+        reward_batch_size=128,
+        buffer_size=8000,
+        target_update_episodes=1,
     ),
     "Acrobot-v1": ControlHyperparams(
         gamma=0.9999,
-        critic_hidden_layers=1, critic_hidden=64, critic_lrs=(0.005, 0.0025, 0.001, 0.0005),
-        critic_batches_per_episode=20, critic_batch_size=32,
-        actor_hidden_layers=1, actor_hidden=64, actor_lr=0.0005,
-        actor_batches_per_episode=1, actor_batch_size="length of episode",
-        transition_hidden_layers=1, transition_hidden=64, transition_lr=0.01,
-        transition_batches_per_episode=20, transition_batch_size=1024,
-        reward_hidden_layers=1, reward_hidden=128, reward_lr=0.1,
-        reward_batches_per_episode=10, reward_batch_size=128,
-        buffer_size=5000, target_update_episodes=1,
+        critic_hidden_layers=1,
+        critic_hidden=64,
+        critic_lrs=(0.005, 0.0025, 0.001, 0.0005),
+        critic_batches_per_episode=20,
+        critic_batch_size=32,
+        actor_hidden_layers=1,
+        actor_hidden=64,
+        actor_lr=0.0005,
+        actor_batches_per_episode=1,
+        actor_batch_size="length of episode",
+        transition_hidden_layers=1,
+        transition_hidden=64,
+        transition_lr=0.01,
+        transition_batches_per_episode=20,
+        transition_batch_size=1024,
+        reward_hidden_layers=1,
+        reward_hidden=128,
+        reward_lr=0.1,
+        reward_batches_per_episode=10,
+        reward_batch_size=128,
+        buffer_size=5000,
+        target_update_episodes=1,
     ),
     "LunarLander-v3": ControlHyperparams(
         gamma=0.9999,
-        critic_hidden_layers=1, critic_hidden=64, critic_lrs=(0.025, 0.01, 0.005),
-        critic_batches_per_episode=20, critic_batch_size=32,
-        actor_hidden_layers=1, actor_hidden=64, actor_lr=0.001,
-        actor_batches_per_episode=1, actor_batch_size="length of episode",
-        transition_hidden_layers=1, transition_hidden=64, transition_lr=0.001,
-        transition_batches_per_episode=100, transition_batch_size=128,
-        reward_hidden_layers=1, reward_hidden=128, reward_lr=0.00025,
-        reward_batches_per_episode=10, reward_batch_size=128,
-        buffer_size=20000, target_update_episodes=1,
+        critic_hidden_layers=1,
+        critic_hidden=64,
+        critic_lrs=(0.025, 0.01, 0.005),
+        critic_batches_per_episode=20,
+        critic_batch_size=32,
+        actor_hidden_layers=1,
+        actor_hidden=64,
+        actor_lr=0.001,
+        actor_batches_per_episode=1,
+        actor_batch_size="length of episode",
+        transition_hidden_layers=1,
+        transition_hidden=64,
+        transition_lr=0.001,
+        transition_batches_per_episode=100,
+        transition_batch_size=128,
+        reward_hidden_layers=1,
+        reward_hidden=128,
+        reward_lr=0.00025,
+        reward_batches_per_episode=10,
+        reward_batch_size=128,
+        buffer_size=20000,
+        target_update_episodes=1,
     ),
 }
 
@@ -133,8 +173,11 @@ class Param:
     def allowed(self) -> str:
         parts = [self.kind]
         if self.choices is not None:
-            parts = [f"one of {list(self.choices)}" if not self.kind.startswith("list") else
-                     f"a list of values from {list(self.choices)}"]
+            parts = [
+                f"one of {list(self.choices)}"
+                if not self.kind.startswith("list")
+                else f"a list of values from {list(self.choices)}"
+            ]
         if self.minimum is not None:
             parts.append(f">= {self.minimum:g}")
         if self.nullable:
@@ -153,13 +196,13 @@ class Param:
             raise self.fail(value, "no value given and the preset sets none")
         if self.kind.startswith("list"):
             if isinstance(value, str):
-                raise self.fail(value, "a list arrived as a string; with papermill pass lists "
-                                       f"as YAML: -y '{self.name}: [a, b]'")
+                raise self.fail(
+                    value, f"a list arrived as a string; with papermill pass lists as YAML: -y '{self.name}: [a, b]'"
+                )
             if not isinstance(value, (list, tuple)):
                 raise self.fail(value)
             item_kind = self.kind[5:-1]
-            items = [Param(self.name, item_kind, self.help, self.choices, self.minimum).check(v)
-                     for v in value]
+            items = [Param(self.name, item_kind, self.help, self.choices, self.minimum).check(v) for v in value]
             if not items:
                 raise self.fail(value, "the list is empty")
             return list(items)

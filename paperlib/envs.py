@@ -1,4 +1,5 @@
 """Control environments (gymnasium) for a population of runs, and the padded episodes they produce."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -91,9 +92,13 @@ class EnvPopulation:
                     active[r], lengths[r], terminated[r] = False, t + 1, term
             t += 1
         self.episodes_played += 1
-        return Episodes(torch.from_numpy(obs[:, : t + 1]), torch.from_numpy(actions[:, :t]),
-                        torch.from_numpy(rewards[:, :t]), torch.from_numpy(lengths),
-                        torch.from_numpy(terminated))
+        return Episodes(
+            torch.from_numpy(obs[:, : t + 1]),
+            torch.from_numpy(actions[:, :t]),
+            torch.from_numpy(rewards[:, :t]),
+            torch.from_numpy(lengths),
+            torch.from_numpy(terminated),
+        )
 
     def close(self) -> None:
         for env in self.envs:

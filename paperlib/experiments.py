@@ -3,6 +3,7 @@
 Every run of an experiment is a slice of one population: R agents, R environments, R buffers
 and R sets of model weights, trained in lockstep, one episode at a time.
 """
+
 from __future__ import annotations
 
 import time
@@ -93,8 +94,7 @@ class PopulationExperiment:
     Subclasses set ``models`` and ``target_fn`` and override ``measure``.
     """
 
-    def __init__(self, env_id: str, seeds: Sequence[int], hp: ControlHyperparams,
-                 critic_lr: float | Sequence[float]):
+    def __init__(self, env_id: str, seeds: Sequence[int], hp: ControlHyperparams, critic_lr: float | Sequence[float]):
         self.hp, self.seeds = hp, list(seeds)
         self.streams = RunStreams(self.seeds)
         self.envs = EnvPopulation(env_id, self.seeds)
@@ -122,17 +122,27 @@ class PopulationExperiment:
 class AccuracyExperiment(PopulationExperiment):
     """Section 4.1: after each episode both models are measured on it, for h = 1…H, before training on it."""
 
-    def __init__(self, cfg: AccuracyConfig, seeds: list[int] | None = None,
-                 critic_lr: float | list[float] | None = None, with_models: bool = True):
+    def __init__(
+        self,
+        cfg: AccuracyConfig,
+        seeds: list[int] | None = None,
+        critic_lr: float | list[float] | None = None,
+        with_models: bool = True,
+    ):
         self.cfg = cfg
         hp = cfg.hp
         lr = critic_lr if critic_lr is not None else (cfg.critic_lr or CRITIC_LR[cfg.env_id])
         super().__init__(cfg.env_id, seeds if seeds is not None else run_seeds(cfg.seed, cfg.runs), hp, lr)
         d, A = self.envs.obs_dim, self.envs.n_actions
         common = transition_kwargs(hp, self.envs, cfg.target, cfg.transition_lr)
-        self.models = {"one_step": OneStepModel(self.streams, d, A, **common),
-                       "multi_step": MultiStepModel(self.streams, d, A, cfg.max_horizon, **common)
-                       } if with_models else {}
+        self.models = (
+            {
+                "one_step": OneStepModel(self.streams, d, A, **common),
+                "multi_step": MultiStepModel(self.streams, d, A, cfg.max_horizon, **common),
+            }
+            if with_models
+            else {}
+        )
         if cfg.shared_adam_steps:
             for opt in (self.agent.actor_opt, self.agent.critic_opt, *(m.opt for m in self.models.values())):
                 opt.share_step_count()
@@ -149,16 +159,29 @@ def adam_step_effect(cfg: AccuracyConfig, per_row: pd.DataFrame, episodes: int) 
     """
     shared = run_accuracy(replace(cfg, episodes=episodes, shared_adam_steps=True), progress=False).errors
     parts = [("per network (now)", per_row[per_row["episode"] < episodes]), ("shared (before)", shared)]
-    auc = pd.concat([e.groupby(["model", "horizon", "run"], as_index=False)["mse"].mean().assign(adam_steps=name)
-                     for name, e in parts], ignore_index=True)
+    auc = pd.concat(
+        [
+            e.groupby(["model", "horizon", "run"], as_index=False)["mse"].mean().assign(adam_steps=name)
+            for name, e in parts
+        ],
+        ignore_index=True,
+    )
     return auc.groupby(["adam_steps", "model", "horizon"], as_index=False)["mse"].mean()
 
 
-def transition_kwargs(hp: ControlHyperparams, envs: EnvPopulation, target: str = "delta",
-                      lr: float | None = None) -> dict[str, Any]:
+def transition_kwargs(
+    hp: ControlHyperparams, envs: EnvPopulation, target: str = "delta", lr: float | None = None
+) -> dict[str, Any]:
     """The appendix's transition-function settings (its step size unless ``lr``), bounded by the observation space."""
-    return dict(hidden=hp.transition_hidden, lr=lr or hp.transition_lr, batches=hp.transition_batches_per_episode,
-                batch_size=hp.transition_batch_size, target=target, low=envs.low, high=envs.high)
+    return dict(
+        hidden=hp.transition_hidden,
+        lr=lr or hp.transition_lr,
+        batches=hp.transition_batches_per_episode,
+        batch_size=hp.transition_batch_size,
+        target=target,
+        low=envs.low,
+        high=envs.high,
+    )
 
 
 @dataclass
@@ -173,17 +196,30 @@ def _error_rows(cfg: AccuracyConfig, rec: EpisodeRecord) -> list[pd.DataFrame]:
     frames = []
     for model, err in rec.measured.items():
         R, H = err.mse.shape
-        frames.append(pd.DataFrame({
-            "env_id": cfg.env_id, "run": torch.arange(R).repeat_interleave(H).numpy(),
-            "episode": rec.episode, "horizon": torch.arange(1, H + 1).repeat(R).numpy(),
-            "model": model, "mse": err.mse.flatten().double().numpy(),
-            "n_states": err.count.flatten().numpy()}))
+        frames.append(
+            pd.DataFrame(
+                {
+                    "env_id": cfg.env_id,
+                    "run": torch.arange(R).repeat_interleave(H).numpy(),
+                    "episode": rec.episode,
+                    "horizon": torch.arange(1, H + 1).repeat(R).numpy(),
+                    "model": model,
+                    "mse": err.mse.flatten().double().numpy(),
+                    "n_states": err.count.flatten().numpy(),
+                }
+            )
+        )
     return frames
 
 
-def run_accuracy(cfg: AccuracyConfig, progress: bool = True, seeds: list[int] | None = None,
-                 critic_lr: float | list[float] | None = None, with_models: bool = True,
-                 threads: int | None = CONTROL_THREADS) -> AccuracyResult:
+def run_accuracy(
+    cfg: AccuracyConfig,
+    progress: bool = True,
+    seeds: list[int] | None = None,
+    critic_lr: float | list[float] | None = None,
+    with_models: bool = True,
+    threads: int | None = CONTROL_THREADS,
+) -> AccuracyResult:
     """Run the whole accuracy experiment; rows with no start state far enough from the end are dropped.
 
     ``with_models=False`` runs the actor-critic alone (its learning curve, or a step-size sweep).
@@ -191,19 +227,32 @@ def run_accuracy(cfg: AccuracyConfig, progress: bool = True, seeds: list[int] | 
     exp = AccuracyExperiment(cfg, seeds, critic_lr, with_models)
     errors, returns = [], []
     start = time.perf_counter()
-    bar = tqdm(range(cfg.episodes), desc=f"{cfg.env_id} R={len(exp.seeds)} {cfg.target}",
-               disable=not progress, mininterval=2.0)
+    bar = tqdm(
+        range(cfg.episodes), desc=f"{cfg.env_id} R={len(exp.seeds)} {cfg.target}", disable=not progress, mininterval=2.0
+    )
     for _ in bar:
         with torch_threads(threads):
             rec = exp.step()
         errors += _error_rows(cfg, rec)
         ep = rec.episodes
-        returns.append(pd.DataFrame({"env_id": cfg.env_id, "run": range(ep.runs), "episode": rec.episode,
-                                     "return": ep.returns().double().numpy(), "length": ep.lengths.numpy(),
-                                     "terminated": ep.terminated.numpy()}))
+        returns.append(
+            pd.DataFrame(
+                {
+                    "env_id": cfg.env_id,
+                    "run": range(ep.runs),
+                    "episode": rec.episode,
+                    "return": ep.returns().double().numpy(),
+                    "length": ep.lengths.numpy(),
+                    "terminated": ep.terminated.numpy(),
+                }
+            )
+        )
         bar.set_postfix(mean_return=f"{float(ep.returns().mean()):.1f}")
-    err_df = pd.concat(errors, ignore_index=True) if errors else pd.DataFrame(
-        columns=["env_id", "run", "episode", "horizon", "model", "mse", "n_states"])
+    err_df = (
+        pd.concat(errors, ignore_index=True)
+        if errors
+        else pd.DataFrame(columns=["env_id", "run", "episode", "horizon", "model", "mse", "n_states"])
+    )
     err_df = err_df[err_df["n_states"] > 0].reset_index(drop=True)
     return AccuracyResult(cfg, err_df, pd.concat(returns, ignore_index=True), time.perf_counter() - start)
 
@@ -247,16 +296,45 @@ SPEC = NotebookSpec(
         Param("max_horizon", "int", "largest prediction horizon H (= multi-step functions n)", minimum=1),
         Param("target", "str", "what both models regress", TARGETS),
         Param("compare_targets", "bool", "also run the other target setting and compare"),
-        Param("adam_check_episodes", "int", "first episodes run again with one shared Adam step count, to show "
-                                            "what per-network step counts changed (0: skip)", minimum=0),
+        Param(
+            "adam_check_episodes",
+            "int",
+            "first episodes run again with one shared Adam step count, to show "
+            "what per-network step counts changed (0: skip)",
+            minimum=0,
+        ),
     ),
     presets={
-        "smoke": dict(seed=0, env_id="CartPole-v1", runs=2, episodes=4, max_horizon=5, target="delta",
-                      compare_targets=False, adam_check_episodes=2),
-        "quick": dict(seed=0, env_id="CartPole-v1", runs=10, episodes=100, max_horizon=20, target="delta",
-                      compare_targets=False, adam_check_episodes=0),
-        "paper": dict(seed=0, env_id="CartPole-v1", runs=50, episodes=300, max_horizon=30, target="delta",
-                      compare_targets=False, adam_check_episodes=0),
+        "smoke": dict(
+            seed=0,
+            env_id="CartPole-v1",
+            runs=2,
+            episodes=4,
+            max_horizon=5,
+            target="delta",
+            compare_targets=False,
+            adam_check_episodes=2,
+        ),
+        "quick": dict(
+            seed=0,
+            env_id="CartPole-v1",
+            runs=10,
+            episodes=100,
+            max_horizon=20,
+            target="delta",
+            compare_targets=False,
+            adam_check_episodes=0,
+        ),
+        "paper": dict(
+            seed=0,
+            env_id="CartPole-v1",
+            runs=50,
+            episodes=300,
+            max_horizon=30,
+            target="delta",
+            compare_targets=False,
+            adam_check_episodes=0,
+        ),
     },
     jobs=_accuracy_jobs,
 )
@@ -264,8 +342,9 @@ SPEC = NotebookSpec(
 
 def accuracy_config(p) -> AccuracyConfig:
     """The experiment a notebook's resolved parameters describe."""
-    return AccuracyConfig(env_id=p.env_id, runs=p.runs, episodes=p.episodes, max_horizon=p.max_horizon,
-                          seed=p.seed, target=p.target)
+    return AccuracyConfig(
+        env_id=p.env_id, runs=p.runs, episodes=p.episodes, max_horizon=p.max_horizon, seed=p.seed, target=p.target
+    )
 
 
 def other_target(cfg: AccuracyConfig) -> AccuracyConfig:

@@ -1,4 +1,5 @@
-"""Action-conditional frame models after Oh et al. (2015): the one-step and multi-step networks, an ensemble of seeds, rollouts."""
+"""Frame models after Oh et al. (2015): the one-step and multi-step networks, an ensemble of seeds, rollouts."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -9,7 +10,6 @@ import torch.nn.functional as F
 from torch.func import functional_call, stack_module_state, vmap
 
 from .config import ATARI_APPENDIX, TARGETS, ParameterError
-
 
 # --------------------------------------------------------------------------------------------
 # Architecture
@@ -113,8 +113,9 @@ class Decoder(nn.Module):
         # gradient norm was at most 3e-10 against 1e-5 on the seed that learned). Its linear skip path now
         # always passes gradient back; Oh et al.'s decoder likewise ends without a nonlinearity.
         last = cfg.blocks - 1
-        self.blocks = nn.ModuleList(UpBlock(cfg.unit, cfg.final_conv if i == last else cfg.unit, out_relu=i < last)
-                                    for i in range(cfg.blocks))
+        self.blocks = nn.ModuleList(
+            UpBlock(cfg.unit, cfg.final_conv if i == last else cfg.unit, out_relu=i < last) for i in range(cfg.blocks)
+        )
         self.out = nn.Conv2d(cfg.final_conv, cfg.frame_shape[0], 3, padding=1)  # no output nonlinearity
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
@@ -139,8 +140,9 @@ class ActionGate(nn.Module):
         self.n_actions = cfg.n_actions
         self.enc = nn.Linear(cfg.latent, cfg.latent, bias=False)
         self.dec = nn.Linear(cfg.latent, cfg.latent)
-        self.action = nn.ModuleList(nn.Linear(l * cfg.n_actions, cfg.latent, bias=False)
-                                    for l in range(1, cfg.horizons + 1))
+        self.action = nn.ModuleList(
+            nn.Linear(l * cfg.n_actions, cfg.latent, bias=False) for l in range(1, cfg.horizons + 1)
+        )
 
     def _action_weights(self, slots: int) -> torch.Tensor:
         """Layers 1..n as one (n, latent, slots·A) tensor, layer l zero beyond its l slots.
@@ -149,8 +151,9 @@ class ActionGate(nn.Module):
         tensor expression serves every horizon (no data-dependent indexing, so it runs under vmap).
         """
         width = slots * self.n_actions
-        return torch.stack([F.pad(layer.weight[:, :width], (0, width - min(width, layer.weight.shape[1])))
-                            for layer in self.action])
+        return torch.stack(
+            [F.pad(layer.weight[:, :width], (0, width - min(width, layer.weight.shape[1]))) for layer in self.action]
+        )
 
     def forward(self, h: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """h (B, latent), actions (B, L) -> (B, L, latent): one gated code per horizon l <= L."""
@@ -193,8 +196,7 @@ class FrameNet(nn.Module):
                 self.decoder.out.weight.mul_(DELTA_OUT_SCALE)
             nn.init.zeros_(self.decoder.out.bias)
 
-    def forward(self, frames: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor | None = None
-                ) -> torch.Tensor:
+    def forward(self, frames: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor | None = None) -> torch.Tensor:
         """Predictions l = 1..L steps ahead (B, L, C, H, W), normalised; with ``horizon`` (B,), only
         the prediction horizon[i] steps ahead of sample i, (B, C, H, W) (what training regresses)."""
         # ``horizon`` is not read back to check it (no host synchronisation per update): it indexes
@@ -247,14 +249,14 @@ class FrameEnsemble(nn.Module):
     def __len__(self) -> int:
         return len(self.seeds)
 
-    def forward(self, frames: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor | None = None
-                ) -> torch.Tensor:
+    def forward(self, frames: torch.Tensor, actions: torch.Tensor, horizon: torch.Tensor | None = None) -> torch.Tensor:
         """:meth:`FrameNet.forward` for every member: frames (S, B, k, C, H, W) normalised, actions
         (S, B, L) -> (S, B, L, C, H, W); with ``horizon`` (B,), shared by the members, (S, B, C, H, W)."""
         template = self._template[0]
 
         def one(weights, frames, actions):
             return functional_call(template, dict(zip(self.names, weights)), (frames, actions, horizon))
+
         return vmap(one)(tuple(self.weights), frames, actions)
 
     normalise = FrameNet.normalise
@@ -263,8 +265,7 @@ class FrameEnsemble(nn.Module):
     def member(self, i: int) -> FrameNet:
         """Member i as a plain :class:`FrameNet` (a copy of its weights)."""
         net = FrameNet(self.cfg, self.mean.detach().cpu().clone())
-        net.load_state_dict({**{n: w[i].detach().cpu() for n, w in zip(self.names, self.weights)},
-                             "mean": net.mean})
+        net.load_state_dict({**{n: w[i].detach().cpu() for n, w in zip(self.names, self.weights)}, "mean": net.mean})
         return net.to(self.mean.device)
 
 
@@ -288,7 +289,7 @@ def rollout(net: FrameModel, frames_u8: torch.Tensor, actions: torch.Tensor) -> 
     x = net.normalise(frames_u8)
     out = []
     for i in range(actions.shape[-1]):
-        pixels = net.to_pixels(net(x, actions[..., i:i + 1])[..., 0, :, :, :])
+        pixels = net.to_pixels(net(x, actions[..., i : i + 1])[..., 0, :, :, :])
         out.append(pixels)
         x = torch.cat([x[..., 1:, :, :, :], (pixels - net.mean).unsqueeze(-4)], -4)
     return torch.stack(out, -4)

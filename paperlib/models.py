@@ -3,6 +3,7 @@
 Every model holds R independent sets of weights (one per run) and shares the interface
 ``predict`` / ``loss(windows)`` / ``update(buffer, episode)``.
 """
+
 from __future__ import annotations
 
 from typing import Callable, Sequence
@@ -43,10 +44,22 @@ class TransitionModel:
     projection a diverging one-step rollout overflows float32 within 20 steps on Lunar Lander.
     """
 
-    def __init__(self, streams: RunStreams, name: str, obs_dim: int, n_actions: int,
-                 horizons: Sequence[int], hidden: int, lr: float, batches: int, batch_size: int,
-                 target: str = "delta", hidden_layers: int = 1,
-                 low: torch.Tensor | None = None, high: torch.Tensor | None = None):
+    def __init__(
+        self,
+        streams: RunStreams,
+        name: str,
+        obs_dim: int,
+        n_actions: int,
+        horizons: Sequence[int],
+        hidden: int,
+        lr: float,
+        batches: int,
+        batch_size: int,
+        target: str = "delta",
+        hidden_layers: int = 1,
+        low: torch.Tensor | None = None,
+        high: torch.Tensor | None = None,
+    ):
         Param("target", "str", "what the models regress", TARGETS).check(target)
         self.streams, self.name, self.target = streams, name, target
         self.obs_dim, self.n_actions = obs_dim, n_actions
@@ -86,11 +99,13 @@ class TransitionModel:
         """
         i = self._head_of.get(length)
         if i is None or actions.shape[-1] != length:
-            raise ValueError(f"parameter 'length' = {length} is not allowed: expected one of the model's "
-                             f"horizons {self.horizons.tolist()}, equal to the {actions.shape[-1]} actions given")
+            raise ValueError(
+                f"parameter 'length' = {length} is not allowed: expected one of the model's "
+                f"horizons {self.horizons.tolist()}, equal to the {actions.shape[-1]} actions given"
+            )
         x = torch.zeros(*state.shape[:-1], self.obs_dim + self.slots * self.n_actions)
-        x[..., :self.obs_dim] = (state - self.state_mean[:, None]) / self.state_std[:, None]
-        x[..., self.obs_dim:self.obs_dim + length * self.n_actions] = encode_actions(actions, self.n_actions)
+        x[..., : self.obs_dim] = (state - self.state_mean[:, None]) / self.state_std[:, None]
+        x[..., self.obs_dim : self.obs_dim + length * self.n_actions] = encode_actions(actions, self.n_actions)
         out = self.net(x[:, None], head=i)[:, 0]
         out = out * self.target_std[:, i, None] + self.target_mean[:, i, None]
         return torch.clamp(state + out if self.target == "delta" else out, self.low, self.high)
@@ -109,8 +124,7 @@ class TransitionModel:
     @torch.no_grad()
     def refresh_statistics(self, buffer: PopulationBuffer, episode: int, samples: int = 512) -> None:
         self.state_mean, self.state_std = buffer.state_stats()
-        w = buffer.sample_windows(self.streams, (f"{self.name}/stats", episode), self.horizons, samples,
-                                  self.slots)
+        w = buffer.sample_windows(self.streams, (f"{self.name}/stats", episode), self.horizons, samples, self.slots)
         target = self._raw_target(w)
         mean, std = target.mean(2), target.std(2).clamp(min=1e-3)
         keep = w.valid[..., None]
@@ -121,17 +135,31 @@ class TransitionModel:
         """The appendix's "batches of update per episode", each of ``batch_size`` windows per horizon."""
         self.refresh_statistics(buffer, episode)
         self.updates += self.batches
-        return fit(self, lambda b: buffer.sample_windows(self.streams, (self.name, episode, b), self.horizons,
-                                                         self.batch_size, self.slots))
+        return fit(
+            self,
+            lambda b: buffer.sample_windows(
+                self.streams, (self.name, episode, b), self.horizons, self.batch_size, self.slots
+            ),
+        )
 
 
 class OneStepModel(TransitionModel):
     """T̂¹(s, a) ≈ E[s_{t+1} | s_t, a_t]; n-step predictions feed its own output back (Section 3.1)."""
 
-    def __init__(self, streams: RunStreams, obs_dim: int, n_actions: int, hidden: int, lr: float,
-                 batches: int, batch_size: int, target: str = "delta", name: str = "one_step", **bounds):
-        super().__init__(streams, name, obs_dim, n_actions, [1], hidden, lr, batches, batch_size, target,
-                         **bounds)
+    def __init__(
+        self,
+        streams: RunStreams,
+        obs_dim: int,
+        n_actions: int,
+        hidden: int,
+        lr: float,
+        batches: int,
+        batch_size: int,
+        target: str = "delta",
+        name: str = "one_step",
+        **bounds,
+    ):
+        super().__init__(streams, name, obs_dim, n_actions, [1], hidden, lr, batches, batch_size, target, **bounds)
 
     def predict(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """state (R, B, d), action (R, B) -> T̂¹(s, a) (R, B, d)."""
@@ -152,12 +180,24 @@ class MultiStepModel(TransitionModel):
     No prediction is ever fed back as an input: T̂ˡ sees only s₀ and the first l actions.
     """
 
-    def __init__(self, streams: RunStreams, obs_dim: int, n_actions: int, horizon: int, hidden: int,
-                 lr: float, batches: int, batch_size: int, target: str = "delta", name: str = "multi_step",
-                 **bounds):
+    def __init__(
+        self,
+        streams: RunStreams,
+        obs_dim: int,
+        n_actions: int,
+        horizon: int,
+        hidden: int,
+        lr: float,
+        batches: int,
+        batch_size: int,
+        target: str = "delta",
+        name: str = "multi_step",
+        **bounds,
+    ):
         Param("horizon", "int", "number of multi-step functions", minimum=1).check(horizon)
-        super().__init__(streams, name, obs_dim, n_actions, range(1, horizon + 1), hidden, lr,
-                         batches, batch_size, target, **bounds)
+        super().__init__(
+            streams, name, obs_dim, n_actions, range(1, horizon + 1), hidden, lr, batches, batch_size, target, **bounds
+        )
 
     @property
     def horizon(self) -> int:
@@ -178,8 +218,17 @@ class MultiStepModel(TransitionModel):
 class RewardModel:
     """R̂(s, a, s') by mean squared error (appendix: one hidden layer of 128)."""
 
-    def __init__(self, streams: RunStreams, obs_dim: int, n_actions: int, hidden: int, lr: float,
-                 batches: int, batch_size: int, name: str = "reward"):
+    def __init__(
+        self,
+        streams: RunStreams,
+        obs_dim: int,
+        n_actions: int,
+        hidden: int,
+        lr: float,
+        batches: int,
+        batch_size: int,
+        name: str = "reward",
+    ):
         self.streams, self.name, self.n_actions = streams, name, n_actions
         self.batches, self.batch_size = batches, batch_size
         self.net = StackedMLP(streams, name, [2 * obs_dim + n_actions, hidden, 1])
@@ -198,8 +247,7 @@ class RewardModel:
 
     def update(self, buffer: PopulationBuffer, episode: int) -> float:
         self.state_mean, self.state_std = buffer.state_stats()
-        return fit(self, lambda b: buffer.sample_windows(self.streams, (self.name, episode, b), [1],
-                                                         self.batch_size))
+        return fit(self, lambda b: buffer.sample_windows(self.streams, (self.name, episode, b), [1], self.batch_size))
 
 
 class TerminationModel:
@@ -213,8 +261,16 @@ class TerminationModel:
     predicts 0: its data has never shown an episode end.
     """
 
-    def __init__(self, streams: RunStreams, obs_dim: int, hidden: int, lr: float, batches: int,
-                 batch_size: int, name: str = "termination"):
+    def __init__(
+        self,
+        streams: RunStreams,
+        obs_dim: int,
+        hidden: int,
+        lr: float,
+        batches: int,
+        batch_size: int,
+        name: str = "termination",
+    ):
         self.streams, self.name = streams, name
         self.batches, self.batch_size = batches, batch_size
         self.net = StackedMLP(streams, name, [obs_dim, hidden, 1])
@@ -242,5 +298,4 @@ class TerminationModel:
         self.state_mean, self.state_std = buffer.state_stats()
         pos, neg = (c.double() for c in buffer.terminal_counts())
         self.prior_logit = (pos.log() - neg.clamp(min=1).log()).float()  # log 0 = −inf: p̂ = 0
-        return fit(self, lambda b: buffer.sample_by_outcome(self.streams, (self.name, episode, b),
-                                                            self.batch_size))
+        return fit(self, lambda b: buffer.sample_by_outcome(self.streams, (self.name, episode, b), self.batch_size))

@@ -4,6 +4,7 @@ A cell whose source contains ``# NBVAL_CHECK_OUTPUT`` keeps its text outputs (nb
 compares exactly those); every other cell is stored with no output and a null execution count.
 Run as ``python -m paperlib.nbclean notebooks/*.ipynb`` (``--check`` only reports).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,8 +40,7 @@ def _clean_output(out: dict) -> dict | None:
 
 def clean(nb: nbformat.NotebookNode) -> nbformat.NotebookNode:
     """Return the notebook with outputs stripped as described in the module docstring."""
-    nb.metadata = {"kernelspec": dict(KERNELSPEC),
-                   "language_info": {"name": "python"}}
+    nb.metadata = {"kernelspec": dict(KERNELSPEC), "language_info": {"name": "python"}}
     count = 0
     for cell in nb.cells:
         cell.metadata = {k: v for k, v in cell.metadata.items() if k == "tags" and v}

@@ -1,4 +1,5 @@
 """Networks with a leading run axis: stacked-weight MLPs (batched matmul) and a per-run Adam."""
+
 from __future__ import annotations
 
 import math
@@ -77,8 +78,10 @@ class StackedMLP:
         weights, biases = self.weights, self.biases
         if head is not None:
             if not 0 <= head < self.heads or heads != 1:
-                raise ValueError(f"parameter 'head' = {head} with input of {heads} heads is not allowed: "
-                                 f"expected 0 <= head < {self.heads} and one input head")
+                raise ValueError(
+                    f"parameter 'head' = {head} with input of {heads} heads is not allowed: "
+                    f"expected 0 <= head < {self.heads} and one input head"
+                )
             weights = [w.view(runs, self.heads, *w.shape[1:])[:, head] for w in weights]
             biases = [b.view(runs, self.heads, *b.shape[1:])[:, head] for b in biases]
         h = _StackedForward.apply(x.reshape(runs * heads, x.shape[2], x.shape[3]), *weights, *biases)
@@ -116,8 +119,14 @@ class StackedAdam:
     call for all rows, with the bias corrections switched off; α_t is then applied per row.
     """
 
-    def __init__(self, params: Sequence[torch.Tensor], lr: float | Sequence[float], runs: int,
-                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+    def __init__(
+        self,
+        params: Sequence[torch.Tensor],
+        lr: float | Sequence[float],
+        runs: int,
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+    ):
         self.params = list(params)
         lr_t = torch.as_tensor(lr, dtype=torch.float64).flatten()
         if lr_t.numel() == 1:
@@ -127,8 +136,10 @@ class StackedAdam:
         rows = {p.shape[0] for p in self.params}
         bad = [tuple(p.shape) for p in self.params if p.shape[0] % runs or not p.is_contiguous()]
         if bad or len(rows) > 1:  # the fused kernel works on flat memory; a row is one network
-            raise ValueError(f"parameter 'params': tensors of shapes {[tuple(p.shape) for p in self.params]} must be "
-                             f"contiguous and share one leading axis of rows, a multiple of {runs} runs")
+            raise ValueError(
+                f"parameter 'params': tensors of shapes {[tuple(p.shape) for p in self.params]} must be "
+                f"contiguous and share one leading axis of rows, a multiple of {runs} runs"
+            )
         self.rows = rows.pop() if rows else runs
         self.lr = lr_t.clone()
         self.runs, self.betas, self.eps, self.t = runs, betas, eps, 0
@@ -170,13 +181,25 @@ class StackedAdam:
             self.first_step[waiting & touched] = self.t
         b1, b2 = self.betas
         t = self.row_steps().double()
-        alpha = torch.where(t > 0, self._row_lr * (1 - b2 ** t).sqrt() / (1 - b1 ** t), 0.0).float()
+        alpha = torch.where(t > 0, self._row_lr * (1 - b2**t).sqrt() / (1 - b1**t), 0.0).float()
         updates = [u.zero_() for u in self._update]
         # The kernel writes −m/(√v + ε) into the zeroed buffers: step size 1, and a step count so large
         # that its bias corrections are exactly 1.
-        torch._fused_adam_(updates, grads, self.m, self.v, [],
-                           [torch.tensor(_NO_BIAS_CORRECTION) for _ in updates], lr=1.0, beta1=b1, beta2=b2,
-                           weight_decay=0.0, eps=self.eps, amsgrad=False, maximize=False)
+        torch._fused_adam_(
+            updates,
+            grads,
+            self.m,
+            self.v,
+            [],
+            [torch.tensor(_NO_BIAS_CORRECTION) for _ in updates],
+            lr=1.0,
+            beta1=b1,
+            beta2=b2,
+            weight_decay=0.0,
+            eps=self.eps,
+            amsgrad=False,
+            maximize=False,
+        )
         for p, u in zip(self.params, updates):
             p.detach().addcmul_(u, alpha.view(-1, *([1] * (p.dim() - 1))))
 

@@ -3,6 +3,7 @@
 Every target has the signature of ``agent.TargetFn``: the critic's minibatch (s₀, a₀) in, G out.
 Only G changes between critics; the agent performs the same minibatch updates for all of them.
 """
+
 from __future__ import annotations
 
 from typing import Callable, Sequence
@@ -42,13 +43,15 @@ def horizon_tensor(n: int | Sequence[int] | torch.Tensor, runs: int) -> torch.Te
     if t.numel() == 1:
         t = t.expand(runs)
     if t.numel() != runs or bool((t < 1).any()):
-        raise ValueError(f"parameter 'n' = {t.tolist()} is not allowed: expected horizons >= 1, one or one per "
-                         f"run ({runs})")
+        raise ValueError(
+            f"parameter 'n' = {t.tolist()} is not allowed: expected horizons >= 1, one or one per run ({runs})"
+        )
     return t.contiguous()
 
 
-def rollout_return(rollout: Rollout, bootstrap_value: torch.Tensor, gamma: float, n: torch.Tensor,
-                   exponent: torch.Tensor) -> torch.Tensor:
+def rollout_return(
+    rollout: Rollout, bootstrap_value: torch.Tensor, gamma: float, n: torch.Tensor, exponent: torch.Tensor
+) -> torch.Tensor:
     """Algorithm 1's G_k = Σ_{i<n} γⁱ r̂ᵢ + γ^exponent Q̂(ŝₙ, aₙ) per run's n (R,), each term weighted by
     the probability ∏_{j≤i}(1 − p̂ⱼ) that the rollout has not terminated before it: (R, N).
 
@@ -89,8 +92,13 @@ def n_step_target(agent: MeanActorCritic, n: int | Sequence[int] | torch.Tensor)
     return target
 
 
-def algorithm1_target(agent: MeanActorCritic, sampler: Sampler, n: int | Sequence[int] | torch.Tensor,
-                      rollouts: int = 1, bootstrap: str = "gamma_n") -> TargetFn:
+def algorithm1_target(
+    agent: MeanActorCritic,
+    sampler: Sampler,
+    n: int | Sequence[int] | torch.Tensor,
+    rollouts: int = 1,
+    bootstrap: str = "gamma_n",
+) -> TargetFn:
     """Algorithm 1: K = ``rollouts`` model rollouts of n steps from the minibatch's (s₀, a₀), averaged.
 
     ``n`` is one horizon or one per run. The bootstrap is Σ_a π(a|ŝₙ) Q_target(ŝₙ, a), the
@@ -113,21 +121,33 @@ def algorithm1_target(agent: MeanActorCritic, sampler: Sampler, n: int | Sequenc
     return target
 
 
-def model_sampler(transition: OneStepModel | MultiStepModel, agent: MeanActorCritic, reward: RewardModel,
-                  termination: TerminationModel) -> Sampler:
+def model_sampler(
+    transition: OneStepModel | MultiStepModel,
+    agent: MeanActorCritic,
+    reward: RewardModel,
+    termination: TerminationModel,
+) -> Sampler:
     """Policy-conditional rollouts of a learned model under the agent's policy, with R̂ and P̂(terminal)."""
     sample = sample_multi_step if isinstance(transition, MultiStepModel) else sample_one_step
 
     def sampler(s0: torch.Tensor, a0: torch.Tensor, n: int, key: tuple) -> Rollout:
-        return sample(transition, agent.probs, s0, a0, n, agent.streams, key, reward=reward.predict,
-                      terminal=termination.predict)
+        return sample(
+            transition, agent.probs, s0, a0, n, agent.streams, key, reward=reward.predict, terminal=termination.predict
+        )
 
     return sampler
 
 
-def critic_target(critic: str, agent: MeanActorCritic, n: int | Sequence[int] | torch.Tensor, rollouts: int = 1,
-                  bootstrap: str = "gamma_n", transition: OneStepModel | MultiStepModel | None = None, reward: RewardModel | None = None,
-                  termination: TerminationModel | None = None) -> TargetFn:
+def critic_target(
+    critic: str,
+    agent: MeanActorCritic,
+    n: int | Sequence[int] | torch.Tensor,
+    rollouts: int = 1,
+    bootstrap: str = "gamma_n",
+    transition: OneStepModel | MultiStepModel | None = None,
+    reward: RewardModel | None = None,
+    termination: TerminationModel | None = None,
+) -> TargetFn:
     """The critic's target G by name (one of ``CRITICS``); the model-based ones need their three models."""
     if critic == "model_free":
         return agent.td_target
@@ -136,6 +156,5 @@ def critic_target(critic: str, agent: MeanActorCritic, n: int | Sequence[int] | 
     if critic in MODEL_CRITICS:
         if transition is None or reward is None or termination is None:
             raise ValueError(f"critic {critic!r} needs a transition, a reward and a termination model")
-        return algorithm1_target(agent, model_sampler(transition, agent, reward, termination), n, rollouts,
-                                 bootstrap)
+        return algorithm1_target(agent, model_sampler(transition, agent, reward, termination), n, rollouts, bootstrap)
     raise ValueError(f"parameter 'critic' = {critic!r} is not allowed: expected one of {list(CRITICS)}")

@@ -6,6 +6,7 @@ Learners whose networks do not depend on n (model_free_nstep, one_step) share on
 with the horizon on the run axis; the multi-step model has n networks, so each of its horizons
 is a population of its own (``populations``).
 """
+
 from __future__ import annotations
 
 import time
@@ -19,8 +20,14 @@ from tqdm import tqdm
 
 from .config import APPENDIX, CONTROL_ENV_IDS, ControlHyperparams, NotebookSpec, Param, Params, repo_root, torch_threads
 from .envs import Episodes, check_env_id
-from .experiments import (CONTROL_THREADS, JOB_EPISODES, TUNING_SEED, PopulationExperiment, domain_jobs,
-                          transition_kwargs)
+from .experiments import (
+    CONTROL_THREADS,
+    JOB_EPISODES,
+    TUNING_SEED,
+    PopulationExperiment,
+    domain_jobs,
+    transition_kwargs,
+)
 from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel
 from .planning import BOOTSTRAPS, CRITICS, MODEL_CRITICS, critic_target
 from .rng import run_seeds
@@ -110,30 +117,43 @@ class PlanningExperiment(PopulationExperiment):
     every n their first networks start from the same weights (common random numbers).
     """
 
-    def __init__(self, cfg: PlanningConfig, seeds: Sequence[int] | None = None,
-                 critic_lr: float | Sequence[float] | None = None):
+    def __init__(
+        self, cfg: PlanningConfig, seeds: Sequence[int] | None = None, critic_lr: float | Sequence[float] | None = None
+    ):
         self.cfg = cfg
         hp = cfg.hp
         seeds = list(seeds) if seeds is not None else cfg.slot_seeds()
         if len(seeds) != len(cfg.horizons) * cfg.runs:
-            raise ValueError(f"parameter 'seeds' has {len(seeds)} values: expected one per run slot "
-                             f"({len(cfg.horizons)} horizons x {cfg.runs} runs)")
+            raise ValueError(
+                f"parameter 'seeds' has {len(seeds)} values: expected one per run slot "
+                f"({len(cfg.horizons)} horizons x {cfg.runs} runs)"
+            )
         lr = critic_lr if critic_lr is not None else (cfg.critic_lr or PLANNING_CRITIC_LR[cfg.env_id][cfg.critic])
         super().__init__(cfg.env_id, seeds, hp, lr)
         self.horizon = cfg.slot_horizons()
         d, A = self.envs.obs_dim, self.envs.n_actions
         if cfg.critic in MODEL_CRITICS:
             common = transition_kwargs(hp, self.envs)
-            transition = (MultiStepModel(self.streams, d, A, max(cfg.horizons), name="transition", **common)
-                          if cfg.critic == "multi_step" else
-                          OneStepModel(self.streams, d, A, name="transition", **common))
+            transition = (
+                MultiStepModel(self.streams, d, A, max(cfg.horizons), name="transition", **common)
+                if cfg.critic == "multi_step"
+                else OneStepModel(self.streams, d, A, name="transition", **common)
+            )
             th = cfg.termination
             self.models = {
                 "transition": transition,
-                "reward": RewardModel(self.streams, d, A, hp.reward_hidden, cfg.reward_lr or hp.reward_lr,
-                                      hp.reward_batches_per_episode, hp.reward_batch_size),
-                "termination": TerminationModel(self.streams, d, th.hidden, th.lr, th.batches_per_episode,
-                                                th.batch_size),
+                "reward": RewardModel(
+                    self.streams,
+                    d,
+                    A,
+                    hp.reward_hidden,
+                    cfg.reward_lr or hp.reward_lr,
+                    hp.reward_batches_per_episode,
+                    hp.reward_batch_size,
+                ),
+                "termination": TerminationModel(
+                    self.streams, d, th.hidden, th.lr, th.batches_per_episode, th.batch_size
+                ),
             }
         n = self.horizon if cfg.critic != "model_free" else 1
         self.target_fn = critic_target(cfg.critic, self.agent, n, cfg.rollouts, cfg.bootstrap, **self.models)
@@ -146,8 +166,10 @@ class PlanningExperiment(PopulationExperiment):
         T = mask.sum(1).clamp(min=1)
         states = ep.obs[:, :-1]
         q = self.agent.q(states).gather(-1, ep.actions[..., None])[..., 0]
-        out = {"value_mean": (q * mask).sum(1) / T,
-               "return_mean": (discounted_returns(ep, self.agent.gamma) * mask).sum(1) / T}
+        out = {
+            "value_mean": (q * mask).sum(1) / T,
+            "return_mean": (discounted_returns(ep, self.agent.gamma) * mask).sum(1) / T,
+        }
         if not self.models:
             return out
         nxt = ep.obs[:, 1:]
@@ -191,37 +213,65 @@ class PlanningResult:
     seconds: pd.DataFrame  # env_id, critic, horizon, seconds
 
 
-def run_planning(cfg: PlanningConfig, progress: bool = True, seeds: Sequence[int] | None = None,
-                 critic_lr: float | Sequence[float] | None = None,
-                 threads: int | None = CONTROL_THREADS) -> PlanningResult:
+def run_planning(
+    cfg: PlanningConfig,
+    progress: bool = True,
+    seeds: Sequence[int] | None = None,
+    critic_lr: float | Sequence[float] | None = None,
+    threads: int | None = CONTROL_THREADS,
+) -> PlanningResult:
     """Run one population for ``cfg.episodes`` episodes; rows carry each slot's run and horizon."""
     exp = PlanningExperiment(cfg, seeds, critic_lr)
     slots = len(exp.seeds)
     run, horizon = [j % cfg.runs for j in range(slots)], exp.horizon.numpy()
 
     def rows(episode: int, **columns: Any) -> pd.DataFrame:  # the tidy key columns first
-        return pd.DataFrame({"env_id": cfg.env_id, "run": run, "episode": episode, "horizon": horizon,
-                             "critic": cfg.critic, **columns})
+        return pd.DataFrame(
+            {"env_id": cfg.env_id, "run": run, "episode": episode, "horizon": horizon, "critic": cfg.critic, **columns}
+        )
 
     returns, diagnostics = [], []
     start = time.perf_counter()
-    bar = tqdm(range(cfg.episodes), desc=f"{cfg.env_id} {cfg.critic} n={list(cfg.horizons)}", disable=not progress,
-               mininterval=2.0)
+    bar = tqdm(
+        range(cfg.episodes),
+        desc=f"{cfg.env_id} {cfg.critic} n={list(cfg.horizons)}",
+        disable=not progress,
+        mininterval=2.0,
+    )
     for _ in bar:
         with torch_threads(threads):
             rec = exp.step()
         ep = rec.episodes
-        returns.append(rows(rec.episode, **{"return": ep.returns().double().numpy(), "length": ep.lengths.numpy(),
-                                            "terminated": ep.terminated.numpy()}))
+        returns.append(
+            rows(
+                rec.episode,
+                **{
+                    "return": ep.returns().double().numpy(),
+                    "length": ep.lengths.numpy(),
+                    "terminated": ep.terminated.numpy(),
+                },
+            )
+        )
         if rec.measured:
             diagnostics.append(rows(rec.episode, **{k: v.double().numpy() for k, v in rec.measured.items()}))
         bar.set_postfix(mean_return=f"{float(ep.returns().mean()):.1f}")
     seconds = time.perf_counter() - start
-    return PlanningResult(pd.concat(returns, ignore_index=True),
-                          pd.concat(diagnostics, ignore_index=True) if diagnostics else pd.DataFrame(),
-                          pd.DataFrame([{"env_id": cfg.env_id, "critic": cfg.critic,
-                                         "horizons": " ".join(map(str, cfg.horizons)), "runs": cfg.runs,
-                                         "episodes": cfg.episodes, "seconds": seconds}]))
+    return PlanningResult(
+        pd.concat(returns, ignore_index=True),
+        pd.concat(diagnostics, ignore_index=True) if diagnostics else pd.DataFrame(),
+        pd.DataFrame(
+            [
+                {
+                    "env_id": cfg.env_id,
+                    "critic": cfg.critic,
+                    "horizons": " ".join(map(str, cfg.horizons)),
+                    "runs": cfg.runs,
+                    "episodes": cfg.episodes,
+                    "seconds": seconds,
+                }
+            ]
+        ),
+    )
 
 
 def populations(critics: Sequence[str], horizons: Sequence[int]) -> list[tuple[str, tuple[int, ...]]]:
@@ -241,18 +291,27 @@ def populations(critics: Sequence[str], horizons: Sequence[int]) -> list[tuple[s
     return out
 
 
-def run_planning_grid(env_id: str, critics: Sequence[str], horizons: Sequence[int], progress: bool = True,
-                      **config: Any) -> PlanningResult:
+def run_planning_grid(
+    env_id: str, critics: Sequence[str], horizons: Sequence[int], progress: bool = True, **config: Any
+) -> PlanningResult:
     """Every learner of the sweep (``populations``), results concatenated."""
-    parts = [run_planning(PlanningConfig(env_id=env_id, critic=c, horizons=hs, **config), progress)
-             for c, hs in populations(critics, horizons)]
-    return PlanningResult(*(pd.concat([getattr(p, f) for p in parts], ignore_index=True)
-                            for f in ("returns", "diagnostics", "seconds")))
+    parts = [
+        run_planning(PlanningConfig(env_id=env_id, critic=c, horizons=hs, **config), progress)
+        for c, hs in populations(critics, horizons)
+    ]
+    return PlanningResult(
+        *(pd.concat([getattr(p, f) for p in parts], ignore_index=True) for f in ("returns", "diagnostics", "seconds"))
+    )
 
 
-def tune_critic_lr(env_id: str, critic: str = "model_free", episodes: int | None = None,
-                   runs_per_lr: int = TUNING_RUNS_PER_LR, horizon: int = TUNING_HORIZON,
-                   progress: bool = True) -> pd.DataFrame:
+def tune_critic_lr(
+    env_id: str,
+    critic: str = "model_free",
+    episodes: int | None = None,
+    runs_per_lr: int = TUNING_RUNS_PER_LR,
+    horizon: int = TUNING_HORIZON,
+    progress: bool = True,
+) -> pd.DataFrame:
     """Sweep the appendix's critic step sizes for one critic as one population, on tuning seeds only.
 
     Returns, per step size, the mean return over all episodes (area under the learning curve,
@@ -262,39 +321,65 @@ def tune_critic_lr(env_id: str, critic: str = "model_free", episodes: int | None
     episodes = episodes or TUNING_EPISODES[env_id]
     n = 0 if critic == "model_free" else horizon
     per_run = [lr for lr in lrs for _ in range(runs_per_lr)]
-    cfg = PlanningConfig(env_id=env_id, critic=critic, horizons=(n,), runs=len(per_run), episodes=episodes,
-                         seed=TUNING_SEED)
+    cfg = PlanningConfig(
+        env_id=env_id, critic=critic, horizons=(n,), runs=len(per_run), episodes=episodes, seed=TUNING_SEED
+    )
     df = run_planning(cfg, progress, critic_lr=per_run).returns
     df["critic_lr"] = [per_run[r] for r in df["run"]]
     per_run_auc = df.groupby(["critic_lr", "run"])["return"].mean()
     late = df[df["episode"] >= episodes * 3 // 4].groupby(["critic_lr", "run"])["return"].mean()
-    table = pd.DataFrame({"auc": per_run_auc.groupby("critic_lr").mean(),
-                          "auc_sem": per_run_auc.groupby("critic_lr").sem(),
-                          "final": late.groupby("critic_lr").mean()}).reset_index()
-    return table.assign(env_id=env_id, critic=critic, horizon=n, episodes=episodes, runs=runs_per_lr,
-                        seed=TUNING_SEED)[["env_id", "critic", "horizon", "critic_lr", "auc", "auc_sem", "final",
-                                           "episodes", "runs", "seed"]]
+    table = pd.DataFrame(
+        {
+            "auc": per_run_auc.groupby("critic_lr").mean(),
+            "auc_sem": per_run_auc.groupby("critic_lr").sem(),
+            "final": late.groupby("critic_lr").mean(),
+        }
+    ).reset_index()
+    return table.assign(env_id=env_id, critic=critic, horizon=n, episodes=episodes, runs=runs_per_lr, seed=TUNING_SEED)[
+        ["env_id", "critic", "horizon", "critic_lr", "auc", "auc_sem", "final", "episodes", "runs", "seed"]
+    ]
 
 
 REWARD_CHECK_LRS = (0.1, 0.01, 0.001)  # the appendix's 0.1 (Cart Pole, Acrobot) and two smaller ones
 REWARD_CHECK_RUNS = 4
 
 
-def reward_lr_check(env_id: str, lrs: Sequence[float] = REWARD_CHECK_LRS, episodes: int | None = None,
-                    runs: int = REWARD_CHECK_RUNS, progress: bool = True) -> pd.DataFrame:
+def reward_lr_check(
+    env_id: str,
+    lrs: Sequence[float] = REWARD_CHECK_LRS,
+    episodes: int | None = None,
+    runs: int = REWARD_CHECK_RUNS,
+    progress: bool = True,
+) -> pd.DataFrame:
     """Does the appendix's reward step size train under Adam? The reward model's held-out error
     (on each episode before it trains on it) at each step size, one-step planning at n = 1, tuning seeds."""
     episodes = episodes or TUNING_EPISODES[env_id] // 2
     rows = []
     for lr in lrs:
-        cfg = PlanningConfig(env_id=env_id, critic="one_step", horizons=(1,), runs=runs, episodes=episodes,
-                             reward_lr=lr, seed=TUNING_SEED)
+        cfg = PlanningConfig(
+            env_id=env_id,
+            critic="one_step",
+            horizons=(1,),
+            runs=runs,
+            episodes=episodes,
+            reward_lr=lr,
+            seed=TUNING_SEED,
+        )
         d = run_planning(cfg, progress).diagnostics
         late = d[d["episode"] >= episodes // 2]
-        rows.append({"env_id": env_id, "reward_lr": lr, "appendix": lr == APPENDIX[env_id].reward_lr,
-                     "reward_mse_second_half": late["reward_mse"].mean(), "reward_mse_max": d["reward_mse"].max(),
-                     "finite": bool(d["reward_mse"].notna().all() and (d["reward_mse"] < float("inf")).all()),
-                     "episodes": episodes, "runs": runs, "seed": TUNING_SEED})
+        rows.append(
+            {
+                "env_id": env_id,
+                "reward_lr": lr,
+                "appendix": lr == APPENDIX[env_id].reward_lr,
+                "reward_mse_second_half": late["reward_mse"].mean(),
+                "reward_mse_max": d["reward_mse"].max(),
+                "finite": bool(d["reward_mse"].notna().all() and (d["reward_mse"] < float("inf")).all()),
+                "episodes": episodes,
+                "runs": runs,
+                "seed": TUNING_SEED,
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -305,8 +390,9 @@ class PlanningSpec(NotebookSpec):
         p = super().resolve(given)
         params = {q.name: q for q in self.all_params}
         if p.seed == TUNING_SEED:
-            raise params["seed"].fail(p.seed, f"base seed {TUNING_SEED} is reserved for tuning runs; reported "
-                                              "runs never use it")
+            raise params["seed"].fail(
+                p.seed, f"base seed {TUNING_SEED} is reserved for tuning runs; reported runs never use it"
+            )
         for name in ("horizons", "critics"):
             values = getattr(p, name)
             if len(set(values)) != len(values):
@@ -327,12 +413,36 @@ SPEC = PlanningSpec(
         Param("bootstrap", "str", "gamma_n: γⁿ Q̂(sₙ,aₙ) (correct); paper: γⁿ⁻¹ as printed", BOOTSTRAPS),
     ),
     presets={
-        "smoke": dict(seed=0, env_id="CartPole-v1", runs=2, episodes=3, horizons=[1, 2], critics=list(CRITICS),
-                      rollouts=1, bootstrap="gamma_n"),
-        "quick": dict(seed=0, env_id="CartPole-v1", runs=10, episodes=100, horizons=[1, 3, 10],
-                      critics=list(CRITICS), rollouts=1, bootstrap="gamma_n"),
-        "paper": dict(seed=0, env_id="CartPole-v1", runs=50, episodes=300, horizons=[1, 2, 3, 5, 7, 10],
-                      critics=list(CRITICS), rollouts=1, bootstrap="gamma_n"),
+        "smoke": dict(
+            seed=0,
+            env_id="CartPole-v1",
+            runs=2,
+            episodes=3,
+            horizons=[1, 2],
+            critics=list(CRITICS),
+            rollouts=1,
+            bootstrap="gamma_n",
+        ),
+        "quick": dict(
+            seed=0,
+            env_id="CartPole-v1",
+            runs=10,
+            episodes=100,
+            horizons=[1, 3, 10],
+            critics=list(CRITICS),
+            rollouts=1,
+            bootstrap="gamma_n",
+        ),
+        "paper": dict(
+            seed=0,
+            env_id="CartPole-v1",
+            runs=50,
+            episodes=300,
+            horizons=[1, 2, 3, 5, 7, 10],
+            critics=list(CRITICS),
+            rollouts=1,
+            bootstrap="gamma_n",
+        ),
     },
     jobs=domain_jobs,
 )
@@ -340,8 +450,16 @@ SPEC = PlanningSpec(
 
 def planning_config(p: Params) -> dict[str, Any]:
     """The sweep a notebook's resolved parameters describe, as ``run_planning_grid`` keywords."""
-    return dict(env_id=p.env_id, critics=p.critics, horizons=p.horizons, runs=p.runs, episodes=p.episodes,
-                rollouts=p.rollouts, bootstrap=p.bootstrap, seed=p.seed)
+    return dict(
+        env_id=p.env_id,
+        critics=p.critics,
+        horizons=p.horizons,
+        runs=p.runs,
+        episodes=p.episodes,
+        rollouts=p.rollouts,
+        bootstrap=p.bootstrap,
+        seed=p.seed,
+    )
 
 
 def tuned_step_sizes(env_id: str) -> pd.DataFrame:
@@ -354,8 +472,12 @@ def tuned_step_sizes(env_id: str) -> pd.DataFrame:
         if path.exists():
             t = pd.read_csv(path)
             best = t.loc[t["auc"].idxmax()]
-            row.update(best_in_sweep=float(best["critic_lr"]), best_auc=float(best["auc"]),
-                       tuned_at_horizon=int(best["horizon"]), tuning_episodes=int(best["episodes"]))
+            row.update(
+                best_in_sweep=float(best["critic_lr"]),
+                best_auc=float(best["auc"]),
+                tuned_at_horizon=int(best["horizon"]),
+                tuning_episodes=int(best["episodes"]),
+            )
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -1,4 +1,5 @@
 """The reproduction report: reads what the notebooks wrote for a preset, tests every claim, writes REPORT.md."""
+
 from __future__ import annotations
 
 import importlib.metadata
@@ -13,8 +14,10 @@ from .results import atomic_write, save_csv
 
 # The per-unit summaries each notebook writes (in its folder, or in each domain's subfolder), by table name.
 SUMMARIES: dict[str, dict[str, str]] = {
-    "00_theory": {name: f"{name}.csv" for name in ("composition_summary", "compounding_error",
-                                                   "bootstrap_fixed_points", "termination")},
+    "00_theory": {
+        name: f"{name}.csv"
+        for name in ("composition_summary", "compounding_error", "bootstrap_fixed_points", "termination")
+    },
     "01_accuracy": {"auc_runs": "auc_runs.csv"},
     "02_planning": {"auc_runs": "auc_runs.csv"},
     "03_breakout": {"episode_errors": "episode_errors.csv"},
@@ -22,15 +25,22 @@ SUMMARIES: dict[str, dict[str, str]] = {
 # (notebook, our figure, the paper's figure it corresponds to). The paper's source holds no images.
 FIGURES: tuple[tuple[str, str, str], ...] = (
     ("00_theory", "compounding_error.png", "(no figure in the paper) composed one-step error against the bound"),
-    ("01_accuracy", "accuracy.png", "Fig. 3: error of the one-step (column 1) and multi-step model (column 2) "
-                                    "by episode and horizon, and AUC against horizon (column 3); 50 runs"),
+    (
+        "01_accuracy",
+        "accuracy.png",
+        "Fig. 3: error of the one-step (column 1) and multi-step model (column 2) "
+        "by episode and horizon, and AUC against horizon (column 3); 50 runs",
+    ),
     ("01_accuracy", "accuracy_by_stage.png", "(not in the paper) the long-horizon comparison by stage of training"),
     ("02_planning", "returns.png", "Fig. 4, columns 1-2: return of actor-critic planning with each model"),
     ("02_planning", "auc.png", "Fig. 4, column 3: return AUC against horizon; 50 runs"),
     ("03_breakout", "breakout_error_by_horizon.png", "Fig. 5: held-out frame error against horizon"),
     ("03_breakout", "breakout_examples.png", "Fig. 6: input, true frame, one-step and multi-step 10-step predictions"),
-    ("03_breakout", "breakout_objects.png", "(Fig. 6 as numbers, not in the paper) where the predictions put the "
-                                            "paddle and the ball"),
+    (
+        "03_breakout",
+        "breakout_objects.png",
+        "(Fig. 6 as numbers, not in the paper) where the predictions put the paddle and the ball",
+    ),
 )
 VERSIONS = ("torch", "numpy", "scipy", "pandas", "gymnasium", "ale-py", "papermill", "matplotlib")
 
@@ -55,8 +65,11 @@ def claims_table(summaries: Mapping[str, Mapping[str, pd.DataFrame]]) -> pd.Data
 
 def rule_changes(summaries: Mapping[str, Mapping[str, pd.DataFrame]], table: pd.DataFrame) -> pd.DataFrame:
     """The verdicts of the rules the claims replaced, beside today's verdict for the same claim and domain."""
-    parts = [claims.previous_verdicts(nb, summaries[nb]) for nb in ("01_accuracy", "02_planning")
-             if "auc_runs" in summaries.get(nb, {})]
+    parts = [
+        claims.previous_verdicts(nb, summaries[nb])
+        for nb in ("01_accuracy", "02_planning")
+        if "auc_runs" in summaries.get(nb, {})
+    ]
     old = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
     if old.empty:
         return old
@@ -126,33 +139,43 @@ def with_readme_table(readme: str, table: pd.DataFrame) -> str:
     return f"{head}{README_BEGIN}\n{summary_table(table)}\n{README_END}{tail}"
 
 
-def markdown(preset: str, table: pd.DataFrame, changes: pd.DataFrame, times: pd.DataFrame,
-             base: Path) -> str:
+def markdown(preset: str, table: pd.DataFrame, changes: pd.DataFrame, times: pd.DataFrame, base: Path) -> str:
     """REPORT.md: the claims table, the rule changes, our figures beside the paper's captions, timings, versions."""
     counts = table["verdict"].value_counts()
-    parts = [f"# Reproduction report, preset `{preset}`",
-             "Asadi, Cater, Misra & Littman (2018), *Towards a Simple Approach to Multi-step Model-based RL*. "
-             "Written by `notebooks/04_report.ipynb` from the summaries the other notebooks wrote; "
-             "every claim's statistic and rule are in `paperlib/claims.py`.",
-             "Verdicts: " + ", ".join(f"{v} {counts.get(v, 0)}" for v in claims.VERDICTS) + ". "
-             "A statistical claim *holds* when the bootstrap interval of its statistic (95%, or wider where a "
-             "best horizon was selected: the `level` column of claims.csv) lies on the paper's side of zero, is "
-             "*contradicted* when it lies on the other side, and is *undecided* otherwise; with fewer than "
-             f"{claims.MIN_UNITS} units it is *not testable*, and *missing* where the notebook's results are "
-             "absent. The theory notebook's claims are exact checks: the largest or smallest value against a "
-             "tolerance (estimate = interval = that value).",
-             "## Claims", _md_table(verdict_table(table))]
+    parts = [
+        f"# Reproduction report, preset `{preset}`",
+        "Asadi, Cater, Misra & Littman (2018), *Towards a Simple Approach to Multi-step Model-based RL*. "
+        "Written by `notebooks/04_report.ipynb` from the summaries the other notebooks wrote; "
+        "every claim's statistic and rule are in `paperlib/claims.py`.",
+        "Verdicts: " + ", ".join(f"{v} {counts.get(v, 0)}" for v in claims.VERDICTS) + ". "
+        "A statistical claim *holds* when the bootstrap interval of its statistic (95%, or wider where a "
+        "best horizon was selected: the `level` column of claims.csv) lies on the paper's side of zero, is "
+        "*contradicted* when it lies on the other side, and is *undecided* otherwise; with fewer than "
+        f"{claims.MIN_UNITS} units it is *not testable*, and *missing* where the notebook's results are "
+        "absent. The theory notebook's claims are exact checks: the largest or smallest value against a "
+        "tolerance (estimate = interval = that value).",
+        "## Claims",
+        _md_table(verdict_table(table)),
+    ]
     if not changes.empty:
-        parts += ["## Verdicts under the rules these replaced",
-                  "Kept beside today's verdicts because the rules changed after earlier results were seen "
-                  "(`paperlib.claims.previous_verdicts` states each old rule).", _md_table(changes)]
+        parts += [
+            "## Verdicts under the rules these replaced",
+            "Kept beside today's verdicts because the rules changed after earlier results were seen "
+            "(`paperlib.claims.previous_verdicts` states each old rule).",
+            _md_table(changes),
+        ]
     parts.append("## Figures: ours, with the paper's captions (its source holds no images)")
     for notebook, caption, found in figure_paths(base):
         parts.append(f"**{notebook} · {caption}**")
-        parts += [f"![{notebook} {f.parent.name}]({f.relative_to(base).as_posix()})" for f in found] or \
-                 ["*missing: the notebook has not written this figure for this preset.*"]
-    parts += ["## Time per notebook run", _md_table(times) if len(times) else "*no timings recorded*",
-              "## Package versions", _md_table(pd.DataFrame(versions().items(), columns=["package", "version"]))]
+        parts += [f"![{notebook} {f.parent.name}]({f.relative_to(base).as_posix()})" for f in found] or [
+            "*missing: the notebook has not written this figure for this preset.*"
+        ]
+    parts += [
+        "## Time per notebook run",
+        _md_table(times) if len(times) else "*no timings recorded*",
+        "## Package versions",
+        _md_table(pd.DataFrame(versions().items(), columns=["package", "version"])),
+    ]
     return "\n\n".join(parts) + "\n"
 
 

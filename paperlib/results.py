@@ -1,4 +1,5 @@
 """Atomic result files: tidy CSV, figures and checkpoints, each with its parameters beside it."""
+
 from __future__ import annotations
 
 import json
@@ -76,14 +77,23 @@ def save_csv(df, path: str | os.PathLike, params: Mapping[str, Any] | None = Non
     return atomic_write(path, lambda tmp: df.to_csv(tmp, index=False))
 
 
-def save_figure(fig, directory: str | os.PathLike, name: str, params: Mapping[str, Any] | None = None,
-                formats: tuple[str, ...] = ("png", "pdf")) -> list[Path]:
+def save_figure(
+    fig,
+    directory: str | os.PathLike,
+    name: str,
+    params: Mapping[str, Any] | None = None,
+    formats: tuple[str, ...] = ("png", "pdf"),
+) -> list[Path]:
     """Save a matplotlib figure as ``name.png`` and ``name.pdf`` (atomically) in ``directory``."""
     paths = []
     for fmt in formats:
         path = Path(directory) / f"{name}.{fmt}"
-        atomic_write(path, lambda tmp, fmt=fmt: fig.savefig(tmp, format=fmt, bbox_inches="tight",
-                                                              dpi=120, metadata=_figure_metadata(fmt)))
+        atomic_write(
+            path,
+            lambda tmp, fmt=fmt: fig.savefig(
+                tmp, format=fmt, bbox_inches="tight", dpi=120, metadata=_figure_metadata(fmt)
+            ),
+        )
         paths.append(path)
     if params is not None:
         write_json(meta_path(Path(directory) / name), metadata(params))

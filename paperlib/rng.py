@@ -5,6 +5,7 @@ tensor operation. So run r of a population draws exactly what a solo run with th
 draws, however many other runs there are and however long their episodes last, and changing
 one run's seed changes nothing in the others.
 """
+
 from __future__ import annotations
 
 import zlib
@@ -45,8 +46,9 @@ class RunStreams:
     def __init__(self, seeds: Sequence[int]):
         seeds = [int(s) for s in seeds]
         if not seeds or any(s < 0 or s >= 2**32 for s in seeds):
-            raise ValueError(f"parameter 'seeds' = {seeds!r} is not allowed: expected a non-empty "
-                             "list of integers in [0, 2**32)")
+            raise ValueError(
+                f"parameter 'seeds' = {seeds!r} is not allowed: expected a non-empty list of integers in [0, 2**32)"
+            )
         self.seeds = torch.tensor(seeds, dtype=torch.int64)
         self._seed_hash = _mix32(np.array(seeds, dtype=np.uint32) ^ _SEED_SALT)
         self._index_hash: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -101,8 +103,9 @@ class RunStreams:
         """Uniform 32-bit integers, shape (runs, *shape), as int64."""
         return torch.from_numpy(self._bits(name, counters, tuple(shape)).astype(np.int64))
 
-    def uniform(self, name: str, *counters: int, shape: Sequence[int] = (),
-                dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    def uniform(
+        self, name: str, *counters: int, shape: Sequence[int] = (), dtype: torch.dtype = torch.float32
+    ) -> torch.Tensor:
         """Uniform floats in [0, 1), shape (runs, *shape)."""
         np_dtype = np.float64 if dtype == torch.float64 else np.float32
         u = (self._bits(name, counters, tuple(shape)) >> _U8).astype(np_dtype) * np_dtype(1.0 / (1 << 24))

@@ -3,6 +3,7 @@
 Also the paper's accuracy measurement: squared error between each model's h-step prediction and
 the state observed h steps later, averaged over an episode's states.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -77,9 +78,17 @@ class Rollout:
 
 
 @torch.no_grad()
-def policy_rollout(next_state: NextStateFn, policy: PolicyFn, state: torch.Tensor, action: torch.Tensor, n: int,
-                   streams: RunStreams, key: tuple, reward: RewardFn | None = None,
-                   terminal: TerminalFn | None = None) -> Rollout:
+def policy_rollout(
+    next_state: NextStateFn,
+    policy: PolicyFn,
+    state: torch.Tensor,
+    action: torch.Tensor,
+    n: int,
+    streams: RunStreams,
+    key: tuple,
+    reward: RewardFn | None = None,
+    terminal: TerminalFn | None = None,
+) -> Rollout:
     """ŝᵢ₊₁ = ``next_state(i, …)``, r̂ᵢ = R̂(ŝᵢ, aᵢ, ŝᵢ₊₁), aᵢ₊₁ ~ π(·|ŝᵢ₊₁), for i = 0…n−1.
 
     Action aᵢ is drawn with the counters (*key, i), so every sampler given the same key draws
@@ -97,25 +106,54 @@ def policy_rollout(next_state: NextStateFn, policy: PolicyFn, state: torch.Tenso
         states.append(nxt)
         actions.append(streams.categorical(policy(nxt), key[0], *key[1:], i + 1))
     R, N = action.shape
-    return Rollout(torch.stack(states, 1), torch.stack(actions, 1),
-                   torch.stack(rewards, 1) if rewards else torch.zeros(R, n, N),
-                   torch.stack(alive, 1) if terminal is not None else torch.ones(R, n + 1, N))
+    return Rollout(
+        torch.stack(states, 1),
+        torch.stack(actions, 1),
+        torch.stack(rewards, 1) if rewards else torch.zeros(R, n, N),
+        torch.stack(alive, 1) if terminal is not None else torch.ones(R, n + 1, N),
+    )
 
 
-def sample_one_step(model: OneStepModel, policy: PolicyFn, state: torch.Tensor, action: torch.Tensor, n: int,
-                    streams: RunStreams, key: tuple, reward: RewardFn | None = None,
-                    terminal: TerminalFn | None = None) -> Rollout:
+def sample_one_step(
+    model: OneStepModel,
+    policy: PolicyFn,
+    state: torch.Tensor,
+    action: torch.Tensor,
+    n: int,
+    streams: RunStreams,
+    key: tuple,
+    reward: RewardFn | None = None,
+    terminal: TerminalFn | None = None,
+) -> Rollout:
     """ŝᵢ₊₁ = T̂¹(ŝᵢ, aᵢ), aᵢ₊₁ ~ π(·|ŝᵢ₊₁) (Section 3.1): each prediction is fed back as the next input."""
-    return policy_rollout(lambda i, s, a: model.predict(s[i], a[i]), policy, state, action, n, streams, key,
-                          reward, terminal)
+    return policy_rollout(
+        lambda i, s, a: model.predict(s[i], a[i]), policy, state, action, n, streams, key, reward, terminal
+    )
 
 
-def sample_multi_step(model: MultiStepModel, policy: PolicyFn, state: torch.Tensor, action: torch.Tensor, n: int,
-                      streams: RunStreams, key: tuple, reward: RewardFn | None = None,
-                      terminal: TerminalFn | None = None) -> Rollout:
+def sample_multi_step(
+    model: MultiStepModel,
+    policy: PolicyFn,
+    state: torch.Tensor,
+    action: torch.Tensor,
+    n: int,
+    streams: RunStreams,
+    key: tuple,
+    reward: RewardFn | None = None,
+    terminal: TerminalFn | None = None,
+) -> Rollout:
     """ŝᵢ₊₁ = T̂ⁱ⁺¹(s₀, a₀…aᵢ), aᵢ₊₁ ~ π(·|ŝᵢ₊₁) (Section 3.2, Algorithm 1): never feeds a prediction back
     as input, and step i evaluates the one network T̂ⁱ⁺¹ it needs."""
     if n > model.horizon:
         raise ValueError(f"parameter 'n' = {n} is not allowed: expected at most the model's horizon {model.horizon}")
-    return policy_rollout(lambda i, s, a: model.predict_head(i + 1, s[0], torch.stack(a, -1)), policy, state,
-                          action, n, streams, key, reward, terminal)
+    return policy_rollout(
+        lambda i, s, a: model.predict_head(i + 1, s[0], torch.stack(a, -1)),
+        policy,
+        state,
+        action,
+        n,
+        streams,
+        key,
+        reward,
+        terminal,
+    )

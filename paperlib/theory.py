@@ -1,4 +1,5 @@
-"""Sections 2-3 checked exactly: n-step predictions on finite MDPs, compounding error, bootstrap exponent, termination."""
+"""Sections 2-3 checked exactly: n-step predictions on finite MDPs, compounding error, bootstrapping, termination."""
+
 from __future__ import annotations
 
 import itertools
@@ -10,7 +11,7 @@ import pandas as pd
 import tqdm
 
 from .claims import EXACT_TOL
-from .config import APPENDIX, NotebookSpec, Param, Params, ParameterError
+from .config import APPENDIX, NotebookSpec, Param, ParameterError, Params
 from .planning import BOOTSTRAPS, bootstrap_exponent  # Algorithm 1's exponent, as 02_planning uses it
 
 APPROXIMATIONS: tuple[str, ...] = ("exact", "mean", "mode")
@@ -37,18 +38,20 @@ class TheorySpec(NotebookSpec):
             raise params["stochasticity"].fail(p.stochasticity, "every mixing weight must be in [0, 1]")
         if not p.gamma < 1:
             raise params["gamma"].fail(p.gamma, "the discount must be < 1 for Q^pi to exist")
-        size = p.n_mdps * p.n_states ** 2 * p.n_actions ** p.max_horizon
+        size = p.n_mdps * p.n_states**2 * p.n_actions**p.max_horizon
         if size > MAX_ENUMERATION_FLOATS:
-            largest = max(n for n in range(1, 64)
-                          if p.n_mdps * p.n_states ** 2 * p.n_actions ** n <= MAX_ENUMERATION_FLOATS)
+            largest = max(
+                n for n in range(1, 64) if p.n_mdps * p.n_states**2 * p.n_actions**n <= MAX_ENUMERATION_FLOATS
+            )
             raise params["max_horizon"].fail(
-                p.max_horizon, f"with n_actions={p.n_actions}, n_states={p.n_states}, n_mdps={p.n_mdps} "
-                               f"the enumeration of n_actions**max_horizon action sequences allows at most {largest}")
+                p.max_horizon,
+                f"with n_actions={p.n_actions}, n_states={p.n_states}, n_mdps={p.n_mdps} "
+                f"the enumeration of n_actions**max_horizon action sequences allows at most {largest}",
+            )
         return p
 
 
-_COMMON = {"seed": 0, "n_states": 5, "n_actions": 2, "epsilon": 0.01, "gamma": 0.9,
-           "systems": ["linear", "pendulum"]}
+_COMMON = {"seed": 0, "n_states": 5, "n_actions": 2, "epsilon": 0.01, "gamma": 0.9, "systems": ["linear", "pendulum"]}
 SPEC = TheorySpec(
     name="00_theory",
     title="Sections 2-3 checked numerically: composition vs. multi-step decomposition, compounding error",
@@ -56,10 +59,13 @@ SPEC = TheorySpec(
         Param("n_states", "int", "states of each random finite MDP", minimum=2),
         Param("n_actions", "int", "actions of each random finite MDP", minimum=2),
         Param("n_mdps", "int", "random finite MDPs checked at once", minimum=1),
-        Param("max_horizon", "int", "largest n of the action-sequence enumeration (n_actions**n sequences)",
-              minimum=1),
-        Param("stochasticity", "list[float]", "mixing weights kappa in [0, 1] of noise in T^1 (0: deterministic)",
-              minimum=0),
+        Param("max_horizon", "int", "largest n of the action-sequence enumeration (n_actions**n sequences)", minimum=1),
+        Param(
+            "stochasticity",
+            "list[float]",
+            "mixing weights kappa in [0, 1] of noise in T^1 (0: deterministic)",
+            minimum=0,
+        ),
         Param("epsilon", "float", "error of the one-step model and of each direct n-step model", minimum=0),
         Param("systems", "list[str]", "dynamical systems of the compounding-error study", choices=SYSTEMS),
         Param("rollout_horizon", "int", "largest n of the compounding-error rollouts", minimum=1),
@@ -67,12 +73,30 @@ SPEC = TheorySpec(
         Param("gamma", "float", "discount of the bootstrap-exponent check (< 1)", minimum=0),
     ),
     presets={
-        "smoke": {**_COMMON, "n_mdps": 4, "max_horizon": 6, "stochasticity": [0.0, 0.1, 0.3],
-                  "rollout_horizon": 30, "n_starts": 64},
-        "quick": {**_COMMON, "n_mdps": 50, "max_horizon": 12, "stochasticity": [0.0, 0.05, 0.1, 0.2, 0.4],
-                  "rollout_horizon": 30, "n_starts": 1000},
-        "paper": {**_COMMON, "n_mdps": 100, "max_horizon": 12, "stochasticity": [0.0, 0.05, 0.1, 0.2, 0.4, 0.8],
-                  "rollout_horizon": 50, "n_starts": 10000},
+        "smoke": {
+            **_COMMON,
+            "n_mdps": 4,
+            "max_horizon": 6,
+            "stochasticity": [0.0, 0.1, 0.3],
+            "rollout_horizon": 30,
+            "n_starts": 64,
+        },
+        "quick": {
+            **_COMMON,
+            "n_mdps": 50,
+            "max_horizon": 12,
+            "stochasticity": [0.0, 0.05, 0.1, 0.2, 0.4],
+            "rollout_horizon": 30,
+            "n_starts": 1000,
+        },
+        "paper": {
+            **_COMMON,
+            "n_mdps": 100,
+            "max_horizon": 12,
+            "stochasticity": [0.0, 0.05, 0.1, 0.2, 0.4, 0.8],
+            "rollout_horizon": 50,
+            "n_starts": 10000,
+        },
     },
 )
 
@@ -216,11 +240,18 @@ def composition_gap(p: Params) -> pd.DataFrame:
             tv = total_variation(composed, pred)  # (N, B, S)
             for n in range(p.max_horizon):
                 for b in range(p.n_mdps):
-                    rows.append({"mdp": b, "horizon": n + 1, "stochasticity": kappa,
-                                 "approximation": approximation, "tv_gap": tv[n, b].mean(),
-                                 "tv_gap_max": tv[n, b].max(),
-                                 "max_abs_diff": np.abs(composed[n, b] - pred[n, b]).max(),
-                                 "prob_sum_error": np.abs(sums[n, b] - 1).max()})
+                    rows.append(
+                        {
+                            "mdp": b,
+                            "horizon": n + 1,
+                            "stochasticity": kappa,
+                            "approximation": approximation,
+                            "tv_gap": tv[n, b].mean(),
+                            "tv_gap_max": tv[n, b].max(),
+                            "max_abs_diff": np.abs(composed[n, b] - pred[n, b]).max(),
+                            "prob_sum_error": np.abs(sums[n, b] - 1).max(),
+                        }
+                    )
     return pd.DataFrame(rows)
 
 
@@ -254,9 +285,12 @@ def state_independent_policy_gap(p: Params) -> float:
 def composition_summary(gap: pd.DataFrame) -> pd.DataFrame:
     """Per kappa, approximation and horizon over the MDPs: the mean TV gap, the worst start state's TV,
     and the largest |decomposition − composition| and prob-sum error (what the claims read)."""
-    return (gap.groupby(["stochasticity", "approximation", "horizon"], as_index=False)
-            .agg(tv_gap=("tv_gap", "mean"), tv_gap_max=("tv_gap_max", "max"),
-                 max_abs_diff=("max_abs_diff", "max"), prob_sum_error=("prob_sum_error", "max")))
+    return gap.groupby(["stochasticity", "approximation", "horizon"], as_index=False).agg(
+        tv_gap=("tv_gap", "mean"),
+        tv_gap_max=("tv_gap_max", "max"),
+        max_abs_diff=("max_abs_diff", "max"),
+        prob_sum_error=("prob_sum_error", "max"),
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -307,6 +341,7 @@ def make_system(name: str, seed: int) -> System:
         def jac(c: float) -> np.ndarray:
             k = 3 * PENDULUM_G / 2 * PENDULUM_DT * c
             return np.array([[1 + k * PENDULUM_DT, PENDULUM_DT], [k, 1.0]])
+
         return System(name, None, None, float(max(np.linalg.norm(jac(c), 2) for c in (-1.0, 1.0))))
     raise ParameterError(f"parameter 'systems' = {name!r} is not allowed: expected one of {list(SYSTEMS)}")
 
@@ -323,8 +358,12 @@ class UnitField:
     @classmethod
     def random(cls, rng: np.random.Generator, d: int, length: int, n_actions: int) -> "UnitField":
         u0 = rng.normal(size=d)
-        return cls(u0 / np.linalg.norm(u0), rng.normal(size=(d, d)), rng.normal(size=(length, n_actions, d)),
-                   rng.normal(size=d))
+        return cls(
+            u0 / np.linalg.norm(u0),
+            rng.normal(size=(d, d)),
+            rng.normal(size=(length, n_actions, d)),
+            rng.normal(size=d),
+        )
 
     def __call__(self, s: np.ndarray, actions: np.ndarray) -> np.ndarray:
         d = s.shape[1]
@@ -336,9 +375,10 @@ class UnitField:
 def lipschitz_bound(epsilon: float, K: float, n: int) -> float:
     """||T_hat composed n times - T^n|| <= epsilon * sum_{i<n} K^i when ||T_hat - T|| <= epsilon and T is K-Lipschitz.
 
-    Induction: e_n = ||T_hat(s_hat) - T(s)|| <= ||T_hat(s_hat) - T(s_hat)|| + ||T(s_hat) - T(s)|| <= epsilon + K e_{n-1}.
+    Induction: e_n = ||T_hat(s_hat) - T(s)|| <= ||T_hat(s_hat) - T(s_hat)|| + ||T(s_hat) - T(s)||
+    <= epsilon + K e_{n-1}.
     """
-    return epsilon * sum(K ** i for i in range(n))
+    return epsilon * sum(K**i for i in range(n))
 
 
 def compounding_error(p: Params) -> pd.DataFrame:
@@ -355,19 +395,30 @@ def compounding_error(p: Params) -> pd.DataFrame:
         rng = np.random.default_rng([p.seed, 3, idx])
         s0 = system.sample_states(rng, p.n_starts)
         actions = rng.integers(system.n_actions, size=(p.n_starts, p.rollout_horizon))
-        fields = [UnitField.random(np.random.default_rng([p.seed, 4, idx, n]), system.state_dim, n,
-                                   system.n_actions) for n in range(1, p.rollout_horizon + 1)]
+        fields = [
+            UnitField.random(np.random.default_rng([p.seed, 4, idx, n]), system.state_dim, n, system.n_actions)
+            for n in range(1, p.rollout_horizon + 1)
+        ]
         true, rollout = s0, s0
         for n in range(1, p.rollout_horizon + 1):
             a = actions[:, n - 1]
             true = system.step(true, a)
-            rollout = system.step(rollout, a) + p.epsilon * fields[0](rollout, actions[:, n - 1:n])
+            rollout = system.step(rollout, a) + p.epsilon * fields[0](rollout, actions[:, n - 1 : n])
             direct = true + p.epsilon * fields[n - 1](s0, actions[:, :n])
             bound = lipschitz_bound(p.epsilon, system.lipschitz, n)
             for model, pred in (("one_step", rollout), ("multi_step", direct)):
                 err = np.linalg.norm(pred - true, axis=1)
-                rows.append({"system": name, "horizon": n, "model": model, "error": err.mean(),
-                             "error_max": err.max(), "bound": bound, "lipschitz": system.lipschitz})
+                rows.append(
+                    {
+                        "system": name,
+                        "horizon": n,
+                        "model": model,
+                        "error": err.mean(),
+                        "error_max": err.max(),
+                        "bound": bound,
+                        "lipschitz": system.lipschitz,
+                    }
+                )
     return pd.DataFrame(rows)
 
 
@@ -411,29 +462,42 @@ def n_step_fixed_point(P: np.ndarray, r: np.ndarray, gamma: float, n: int, expon
     None when gamma^exponent >= 1: P^n is stochastic, so the operator is no contraction and
     (I - P^n) is singular.
     """
-    if gamma ** exponent >= 1:
+    if gamma**exponent >= 1:
         return None
     Pi = np.eye(len(r))
     ret = np.zeros_like(r)
     for i in range(n):
-        ret += gamma ** i * Pi @ r
+        ret += gamma**i * Pi @ r
         Pi = Pi @ P
-    return np.linalg.solve(np.eye(len(r)) - gamma ** exponent * Pi, ret)
+    return np.linalg.solve(np.eye(len(r)) - gamma**exponent * Pi, ret)
 
 
 def bootstrap_fixed_points(p: Params) -> pd.DataFrame:
     """Tidy table: max |fixed point - Q^pi| of each bootstrap form at each horizon."""
     P, r = state_action_chain(reference_mdp(p.n_states, p.n_actions, p.seed))
     q = q_pi(P, r, p.gamma)
-    rows = [{"horizon": 0, "bootstrap": "bellman_residual", "exponent": 1,
-             "max_abs_gap": np.abs(r + p.gamma * P @ q - q).max(), "q_pi_mean": q.mean()}]
+    rows = [
+        {
+            "horizon": 0,
+            "bootstrap": "bellman_residual",
+            "exponent": 1,
+            "max_abs_gap": np.abs(r + p.gamma * P @ q - q).max(),
+            "q_pi_mean": q.mean(),
+        }
+    ]
     for n in FIXED_POINT_HORIZONS:
         for bootstrap in BOOTSTRAPS:
             k = bootstrap_exponent(n, bootstrap)
             fixed = n_step_fixed_point(P, r, p.gamma, n, k)
-            rows.append({"horizon": n, "bootstrap": bootstrap, "exponent": k,
-                         "max_abs_gap": np.inf if fixed is None else np.abs(fixed - q).max(),
-                         "q_pi_mean": q.mean()})
+            rows.append(
+                {
+                    "horizon": n,
+                    "bootstrap": bootstrap,
+                    "exponent": k,
+                    "max_abs_gap": np.inf if fixed is None else np.abs(fixed - q).max(),
+                    "q_pi_mean": q.mean(),
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -463,14 +527,26 @@ def termination_fixed_points(p: Params, gamma: float = TERMINATION_GAMMA) -> pd.
     P, r = state_action_chain(mdp)
     p_term = p_term.reshape(-1)
     q_true = q_pi((1 - p_term)[:, None] * P, r, gamma)  # Q = 1 + gamma (1-p) P Q on live states
-    models = {"none": np.zeros_like(p_term), "exact": p_term, "half": p_term / 2,
-              "base_rate": np.full_like(p_term, p_term.mean())}
+    models = {
+        "none": np.zeros_like(p_term),
+        "exact": p_term,
+        "half": p_term / 2,
+        "base_rate": np.full_like(p_term, p_term.mean()),
+    }
     rows = []
     for n in TERMINATION_HORIZONS:
         for model in TERMINATION_MODELS:
             q = n_step_fixed_point((1 - models[model])[:, None] * P, r, gamma, n, n)
-            rows.append({"horizon": n, "termination_model": model, "gamma": gamma, "q_mean": q.mean(),
-                         "q_pi_mean": q_true.mean(), "max_rel_error": (np.abs(q - q_true) / q_true).max()})
+            rows.append(
+                {
+                    "horizon": n,
+                    "termination_model": model,
+                    "gamma": gamma,
+                    "q_mean": q.mean(),
+                    "q_pi_mean": q_true.mean(),
+                    "max_rel_error": (np.abs(q - q_true) / q_true).max(),
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -493,8 +569,13 @@ def format_fixed_points(fixed: pd.DataFrame) -> str:
     for n, group in fixed[fixed.horizon > 0].groupby("horizon"):
         parts = []
         for row in group.itertuples():
-            gap = ("no fixed point (gamma^0 = 1: not a contraction)" if np.isinf(row.max_abs_gap) else
-                   f"< 1e-12: {row.max_abs_gap < EXACT_TOL}" if row.max_abs_gap < 1e-9 else fmt(row.max_abs_gap))
+            gap = (
+                "no fixed point (gamma^0 = 1: not a contraction)"
+                if np.isinf(row.max_abs_gap)
+                else f"< 1e-12: {row.max_abs_gap < EXACT_TOL}"
+                if row.max_abs_gap < 1e-9
+                else fmt(row.max_abs_gap)
+            )
             parts.append(f"{row.bootstrap} (gamma^{row.exponent}): {gap}")
         lines.append(f"n = {n:>2}  " + "  |  ".join(parts))
     return "\n".join(lines)
@@ -502,10 +583,14 @@ def format_fixed_points(fixed: pd.DataFrame) -> str:
 
 def format_termination(termination: pd.DataFrame) -> str:
     """One line per horizon and termination model: mean Q of the fixed point against mean Q^pi."""
-    lines = [f"gamma = {termination.gamma.iloc[0]:g}, 1/(1-gamma) = {fmt(1 / (1 - termination.gamma.iloc[0]))}, "
-             f"mean Q^pi = {fmt(termination.q_pi_mean.iloc[0])}"]
+    lines = [
+        f"gamma = {termination.gamma.iloc[0]:g}, 1/(1-gamma) = {fmt(1 / (1 - termination.gamma.iloc[0]))}, "
+        f"mean Q^pi = {fmt(termination.q_pi_mean.iloc[0])}"
+    ]
     for row in termination.itertuples():
         err = f"< 1e-9: {row.max_rel_error < 1e-9}" if row.max_rel_error < 1e-9 else fmt(row.max_rel_error)
-        lines.append(f"n = {row.horizon}  p_hat = {row.termination_model:<9}  mean Q = {fmt(row.q_mean):<9}  "
-                     f"max rel. error vs Q^pi = {err}")
+        lines.append(
+            f"n = {row.horizon}  p_hat = {row.termination_model:<9}  mean Q = {fmt(row.q_mean):<9}  "
+            f"max rel. error vs Q^pi = {err}"
+        )
     return "\n".join(lines)

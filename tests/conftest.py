@@ -17,7 +17,12 @@ def run_notebook(name: str, tmp_path, **parameters):
     from paperlib.config import notebooks_dir
 
     params = {"preset": "smoke", "output_dir": str(tmp_path / name), **parameters}
-    papermill.execute_notebook(str(notebooks_dir() / f"{name}.ipynb"), str(tmp_path / f"{name}.ipynb"),
-                               parameters=params, kernel_name="python3", progress_bar=False,
-                               cwd=str(tmp_path))
+    papermill.execute_notebook(
+        str(notebooks_dir() / f"{name}.ipynb"),
+        str(tmp_path / f"{name}.ipynb"),
+        parameters=params,
+        kernel_name="python3",
+        progress_bar=False,
+        cwd=str(tmp_path),
+    )
     return tmp_path / name

@@ -1,4 +1,5 @@
 """The accuracy experiment: the paper's protocol, determinism, and the notebook's accuracy.csv."""
+
 import copy
 from dataclasses import replace
 
@@ -6,8 +7,8 @@ import pandas as pd
 import papermill
 import pytest
 import torch
-
 from conftest import run_notebook
+
 from paperlib.config import APPENDIX, ParameterError
 from paperlib.experiments import SPEC, AccuracyConfig, AccuracyExperiment, run_accuracy
 from paperlib.rollout import prediction_errors
@@ -38,10 +39,16 @@ def test_same_seed_same_numbers():
     assert not a.returns["return"].equals(c.returns["return"])
 
 
-@pytest.mark.parametrize("bad,fragment", [
-    ({"env_id": "Pong-v5"}, "'env_id'"), ({"max_horizon": 0}, "'max_horizon'"),
-    ({"runs": 0}, "'runs'"), ({"preset": "fast"}, "'preset'"), ({"target": "diff"}, "'target'"),
-])
+@pytest.mark.parametrize(
+    "bad,fragment",
+    [
+        ({"env_id": "Pong-v5"}, "'env_id'"),
+        ({"max_horizon": 0}, "'max_horizon'"),
+        ({"runs": 0}, "'runs'"),
+        ({"preset": "fast"}, "'preset'"),
+        ({"target": "diff"}, "'target'"),
+    ],
+)
 def test_bad_parameters_fail_before_any_work(bad, fragment):
     with pytest.raises(ParameterError, match=fragment):
         SPEC.resolve({"preset": "smoke", **bad})

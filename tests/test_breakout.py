@@ -1,4 +1,5 @@
 """Breakout data, frame models and notebook 03 (smoke preset)."""
+
 from __future__ import annotations
 
 import inspect
@@ -14,8 +15,16 @@ from paperlib import breakout_experiment as V
 from paperlib import frame_models as M
 from paperlib.config import ATARI_APPENDIX, ParameterError
 
-TINY = B.RecordConfig(episodes=3, max_episode_steps=40, epsilon=0.05, frame_skip=4, sticky_prob=0.0,
-                      frame_size="32x32", grayscale=True, seed=0)
+TINY = B.RecordConfig(
+    episodes=3,
+    max_episode_steps=40,
+    epsilon=0.05,
+    frame_skip=4,
+    sticky_prob=0.0,
+    frame_size="32x32",
+    grayscale=True,
+    seed=0,
+)
 
 
 @pytest.fixture(autouse=True)
@@ -58,8 +67,11 @@ def test_smoke_model_shapes(tmp_path):
 def test_paper_model_shapes():
     cfg = M.paper_config(horizons=10)
     assert (cfg.blocks, cfg.unit, cfg.latent, cfg.final_conv) == (
-        ATARI_APPENDIX.down_sampling_residual_blocks, ATARI_APPENDIX.residual_unit_size,
-        ATARI_APPENDIX.latent_size, ATARI_APPENDIX.final_conv_size)
+        ATARI_APPENDIX.down_sampling_residual_blocks,
+        ATARI_APPENDIX.residual_unit_size,
+        ATARI_APPENDIX.latent_size,
+        ATARI_APPENDIX.final_conv_size,
+    )
     net = M.FrameNet(cfg)
     assert len(net.encoder.blocks) == 4 and len(net.decoder.blocks) == 4 and len(net.gate.action) == 10
     assert net.decoder.out.in_channels == 32 and net.encoder.fc.out_features == 2048
@@ -134,7 +146,9 @@ def test_gate_is_one_linear_layer_per_horizon_on_its_action_prefix():
     actions = torch.randint(0, B.N_ACTIONS, (5, 4))
     onehot = torch.nn.functional.one_hot(actions, B.N_ACTIONS).float()
     with torch.no_grad():
-        by_definition = torch.stack([g.dec(g.enc(h) * g.action[l - 1](onehot[:, :l].flatten(1))) for l in range(1, 5)], 1)
+        by_definition = torch.stack(
+            [g.dec(g.enc(h) * g.action[l - 1](onehot[:, :l].flatten(1))) for l in range(1, 5)], 1
+        )
         assert torch.allclose(g(h, actions), by_definition, atol=1e-6)
         horizon = torch.tensor([4, 1, 3, 2, 2])
         assert torch.allclose(g.at(h, actions, horizon), by_definition[torch.arange(5), horizon - 1], atol=1e-6)
@@ -280,8 +294,9 @@ def test_a_checkpoint_of_another_initialisation_is_not_reused(tmp_path, tiny_dat
 
 
 def test_an_untrained_delta_model_is_near_copying_the_last_frame_and_passes_gradient_back():
-    cfg = M.FrameModelConfig(frame_shape=(1, 32, 32), horizons=1, blocks=2, unit=4, latent=16, final_conv=4,
-                             target="delta")
+    cfg = M.FrameModelConfig(
+        frame_shape=(1, 32, 32), horizons=1, blocks=2, unit=4, latent=16, final_conv=4, target="delta"
+    )
     torch.manual_seed(0)
     net = M.FrameNet(cfg)
     frames = torch.rand(2, 4, 1, 32, 32)
@@ -298,8 +313,18 @@ def _episodes(ratios: dict, episodes: int = 4) -> pd.DataFrame:
         for e in range(episodes):
             for h in range(1, 11):
                 for model, r in {**by_model, V.REFERENCE: 1.0}.items():
-                    rows.append(dict(seed=seed, episode=e, model=model, horizon=h, mse=1e-4 * r * (1 + e),
-                                     paddle_error=r, ball_error=r, ball_found_rate=1 - r / 2))
+                    rows.append(
+                        dict(
+                            seed=seed,
+                            episode=e,
+                            model=model,
+                            horizon=h,
+                            mse=1e-4 * r * (1 + e),
+                            paddle_error=r,
+                            ball_error=r,
+                            ball_found_rate=1 - r / 2,
+                        )
+                    )
     return pd.DataFrame(rows)
 
 
@@ -307,8 +332,12 @@ def test_trained_check_and_summaries_are_per_seed():
     eps = _episodes({0: {"one_step": 0.3, "multi_step": 0.2}, 7: {"one_step": 0.8, "multi_step": 0.4}})
     table = V.trained_table(eps).set_index(["model", "seed"])
     assert table.loc[("one_step", 0), "h1_vs_copy_last"] == pytest.approx(0.3)
-    assert table["trained"].to_dict() == {("one_step", 0): True, ("one_step", 7): False,
-                                          ("multi_step", 0): True, ("multi_step", 7): True}
+    assert table["trained"].to_dict() == {
+        ("one_step", 0): True,
+        ("one_step", 7): False,
+        ("multi_step", 0): True,
+        ("multi_step", 7): True,
+    }
     text = V.trained_check(eps)
     assert "NOT trained on 1 of 2 seeds" in text and "multi_step: held-out error at h = 1 is 0.20, 0.40" in text
     # The summary averages the seeds within an episode, then runs over episodes.
@@ -325,9 +354,14 @@ def test_notebook_smoke_run_writes_breakout_csv(tmp_path):
     import papermill
 
     out = tmp_path / "nb"
-    papermill.execute_notebook(str(V.SPEC.path), str(tmp_path / "03.ipynb"), kernel_name="python3",
-                               parameters={"preset": "smoke", "output_dir": str(out)}, progress_bar=False,
-                               cwd=str(tmp_path))
+    papermill.execute_notebook(
+        str(V.SPEC.path),
+        str(tmp_path / "03.ipynb"),
+        kernel_name="python3",
+        parameters={"preset": "smoke", "output_dir": str(out)},
+        progress_bar=False,
+        cwd=str(tmp_path),
+    )
     df = pd.read_csv(out / "breakout.csv")
     assert {"model", "horizon", "mean", "low", "high", "runs", "seeds"} <= set(df.columns)
     p = smoke_params(tmp_path)

@@ -1,4 +1,5 @@
 """The object locator against the emulator's RAM, and the object-position error of predicted frames."""
+
 import numpy as np
 import pytest
 
@@ -16,10 +17,13 @@ def episode():
     return np.stack(ep["frames"]), O.ram_positions(np.array(ep["objects"]))
 
 
-@pytest.mark.parametrize("shape,paddle_tol,ball_tol,found", [
-    ((1, 210, 160), 0.5, 0.75, 0.99),  # native: exact to a pixel
-    ((1, 64, 64), 1.5, 1.0, 0.9),  # the quick preset's frames
-])
+@pytest.mark.parametrize(
+    "shape,paddle_tol,ball_tol,found",
+    [
+        ((1, 210, 160), 0.5, 0.75, 0.99),  # native: exact to a pixel
+        ((1, 64, 64), 1.5, 1.0, 0.9),  # the quick preset's frames
+    ],
+)
 def test_locator_finds_paddle_and_ball_where_the_ram_says(episode, shape, paddle_tol, ball_tol, found):
     frames, truth = episode
     loc = O.locate(B.resize_frames(frames, shape))

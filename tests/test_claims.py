@@ -1,4 +1,5 @@
 """The claims module: each statistic on synthetic data whose answer is known, the rule, the report."""
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -10,8 +11,9 @@ from paperlib.stats import bootstrap_ci, iqm, performance_profile, stratified_iq
 RUNS = 12
 
 
-def accuracy_runs(env_id: str, log_ratio, H: int = 20, noise: float = 0.05, seed: int = 0,
-                  run_effect: float = 0.0) -> pd.DataFrame:
+def accuracy_runs(
+    env_id: str, log_ratio, H: int = 20, noise: float = 0.05, seed: int = 0, run_effect: float = 0.0
+) -> pd.DataFrame:
     """Per-run AUCs where log(one-step / multi-step) at horizon h is log_ratio(h) plus noise, plus
     ±run_effect alternating over runs (a spread between runs whose mean is exactly zero)."""
     rng = np.random.default_rng(seed)
@@ -21,8 +23,10 @@ def accuracy_runs(env_id: str, log_ratio, H: int = 20, noise: float = 0.05, seed
             for h in range(1, H + 1):
                 multi = 0.01 * h * np.exp(rng.normal(0, 0.1))
                 one = multi * np.exp(log_ratio(h) + run_effect * (-1) ** run + rng.normal(0, noise))
-                rows += [dict(env_id=env_id, model="multi_step", horizon=h, run=run, scope=scope, auc=multi),
-                         dict(env_id=env_id, model="one_step", horizon=h, run=run, scope=scope, auc=one)]
+                rows += [
+                    dict(env_id=env_id, model="multi_step", horizon=h, run=run, scope=scope, auc=multi),
+                    dict(env_id=env_id, model="one_step", horizon=h, run=run, scope=scope, auc=one),
+                ]
     return pd.DataFrame(rows)
 
 
@@ -31,11 +35,14 @@ def verdicts(notebook: str, tables) -> dict[tuple[str, str], str]:
     return {(r.claim_id, r.env_id): r.verdict for r in t.itertuples()}
 
 
-@pytest.mark.parametrize("ratio,spread,expected", [
-    (lambda h: 0.5, 0.0, "holds"),  # multi-step better everywhere
-    (lambda h: -0.5, 0.0, "contradicted"),  # one-step better everywhere
-    (lambda h: 0.0, 0.5, "undecided"),  # no difference on average, runs far apart
-])
+@pytest.mark.parametrize(
+    "ratio,spread,expected",
+    [
+        (lambda h: 0.5, 0.0, "holds"),  # multi-step better everywhere
+        (lambda h: -0.5, 0.0, "contradicted"),  # one-step better everywhere
+        (lambda h: 0.0, 0.5, "undecided"),  # no difference on average, runs far apart
+    ],
+)
 def test_long_horizon_claim_holds_fails_or_is_undecided(ratio, spread, expected):
     v = verdicts("01_accuracy", {"auc_runs": accuracy_runs("CartPole-v1", ratio, run_effect=spread)})
     assert v[("accuracy.long_horizon.all", "CartPole-v1")] == expected
@@ -61,17 +68,30 @@ def test_acrobot_short_range_can_hold_when_one_step_is_better_there():
     assert claims.short_horizons(20) == [2, 3, 4, 5] and claims.short_horizons(5) == []
     # The short-range claim is Acrobot's alone.
     assert ("accuracy.acrobot_short.all", "CartPole-v1") not in verdicts(
-        "01_accuracy", {"auc_runs": accuracy_runs("CartPole-v1", lambda h: -0.4)})
+        "01_accuracy", {"auc_runs": accuracy_runs("CartPole-v1", lambda h: -0.4)}
+    )
 
 
 def planning_runs(env_id: str, means: dict[tuple[str, int], float], spread: float = 1.0) -> pd.DataFrame:
     rng = np.random.default_rng(1)
-    return pd.DataFrame([dict(env_id=env_id, critic=c, horizon=h, run=run, auc=m + spread * rng.normal())
-                         for run in range(RUNS) for (c, h), m in means.items()])
+    return pd.DataFrame(
+        [
+            dict(env_id=env_id, critic=c, horizon=h, run=run, auc=m + spread * rng.normal())
+            for run in range(RUNS)
+            for (c, h), m in means.items()
+        ]
+    )
 
 
-PLANNING = {("model_free", 0): 10, ("one_step", 1): 11, ("one_step", 3): 6, ("one_step", 10): 4,
-            ("multi_step", 1): 11, ("multi_step", 3): 30, ("multi_step", 10): 20}
+PLANNING = {
+    ("model_free", 0): 10,
+    ("one_step", 1): 11,
+    ("one_step", 3): 6,
+    ("one_step", 10): 4,
+    ("multi_step", 1): 11,
+    ("multi_step", 3): 30,
+    ("multi_step", 10): 20,
+}
 
 
 def test_planning_claims_on_known_data():
@@ -106,14 +126,22 @@ def breakout_episodes(one, multi, copy, episodes: int = 6, noise: float = 0.05) 
         for h in range(1, 11):
             for m, f in (("one_step", one), ("multi_step", multi), ("copy_last", copy)):
                 mse = f(h) * np.exp(noise * rng.normal())
-                rows.append(dict(episode=e, model=m, horizon=h, mse=mse, paddle_error=1e4 * mse,
-                                 ball_found_rate=float(np.exp(-1e3 * mse)), ball_error=1e4 * mse))
+                rows.append(
+                    dict(
+                        episode=e,
+                        model=m,
+                        horizon=h,
+                        mse=mse,
+                        paddle_error=1e4 * mse,
+                        ball_found_rate=float(np.exp(-1e3 * mse)),
+                        ball_error=1e4 * mse,
+                    )
+                )
     return pd.DataFrame(rows)
 
 
 def test_breakout_claims_on_known_data():
-    paper_like = breakout_episodes(one=lambda h: 1e-4 * h ** 2, multi=lambda h: 2e-4 + 1e-5 * h,
-                                   copy=lambda h: 1e-3 * h)
+    paper_like = breakout_episodes(one=lambda h: 1e-4 * h**2, multi=lambda h: 2e-4 + 1e-5 * h, copy=lambda h: 1e-3 * h)
     v = verdicts("03_breakout", {"episode_errors": paper_like})
     assert set(v.values()) == {"holds"}, v
     swapped = paper_like.replace({"one_step": "multi_step", "multi_step": "one_step"})
@@ -129,8 +157,12 @@ def test_breakout_statistic_is_per_seed_then_averaged_over_seeds_per_episode():
     # Seed 1's one-step model is 4x worse at long horizons than seed 0's: the per-episode statistic is
     # the mean over seeds of each seed's log ratio (log 2 and log 8: mean log 4), and the unit stays the
     # held-out episode (6 of them, not 12 seed-episode pairs).
-    seeds = [breakout_episodes(one=lambda h, k=k: 1e-4 * (k if h > 5 else 1), multi=lambda h: 0.5e-4,
-                               copy=lambda h: 1e-3, noise=0.0).assign(seed=s) for s, k in ((0, 1), (1, 4))]
+    seeds = [
+        breakout_episodes(
+            one=lambda h, k=k: 1e-4 * (k if h > 5 else 1), multi=lambda h: 0.5e-4, copy=lambda h: 1e-3, noise=0.0
+        ).assign(seed=s)
+        for s, k in ((0, 1), (1, 4))
+    ]
     t = claims.evaluate("03_breakout", {"episode_errors": pd.concat(seeds)}).set_index("claim_id")
     row = t.loc["breakout.multi_step_lower"]
     assert row["estimate"] == pytest.approx(np.log(4)) and row["runs"] == 6
@@ -138,8 +170,15 @@ def test_breakout_statistic_is_per_seed_then_averaged_over_seeds_per_episode():
 
 
 def test_exact_rule_and_missing_tables():
-    gap = pd.DataFrame({"stochasticity": [0.0, 0.0], "approximation": ["mean", "exact"], "max_abs_diff": [0, 1e-3],
-                        "prob_sum_error": [0, 0], "tv_gap": [0, 0]})
+    gap = pd.DataFrame(
+        {
+            "stochasticity": [0.0, 0.0],
+            "approximation": ["mean", "exact"],
+            "max_abs_diff": [0, 1e-3],
+            "prob_sum_error": [0, 0],
+            "tv_gap": [0, 0],
+        }
+    )
     t = claims.evaluate("00_theory", {"composition_summary": gap}, available_only=True).set_index("claim_id")
     assert t.loc["theory.deterministic_decomposition", "verdict"] == "contradicted"  # 1e-3 > 1e-12
     assert t.loc["theory.sequence_probabilities", "verdict"] == "holds"

@@ -1,10 +1,10 @@
 """The appendix tables in paperlib.config, checked against the paper's LaTeX source; parameter validation."""
+
 import re
 
 import pytest
 
-from paperlib.config import (APPENDIX, ATARI_APPENDIX, CONTROL_ENV_IDS, Param, ParameterError,
-                             repo_root)
+from paperlib.config import APPENDIX, ATARI_APPENDIX, CONTROL_ENV_IDS, Param, ParameterError, repo_root
 
 PAPER = repo_root().parent / "shared" / "paper" / "asadi2018_multistep_model.tex"
 
@@ -35,9 +35,13 @@ ROWS = {
     "target network update frequency": "target_update_episodes",
 }
 ATARI_ROWS = {
-    "batch size": "batch_size", "down sampling residual blocks": "down_sampling_residual_blocks",
-    "up sample residual blocks": "up_sampling_residual_blocks", "residual unit size": "residual_unit_size",
-    "latent size": "latent_size", "final conv size": "final_conv_size", "adam learning rate": "adam_lr",
+    "batch size": "batch_size",
+    "down sampling residual blocks": "down_sampling_residual_blocks",
+    "up sample residual blocks": "up_sampling_residual_blocks",
+    "residual unit size": "residual_unit_size",
+    "latent size": "latent_size",
+    "final conv size": "final_conv_size",
+    "adam learning rate": "adam_lr",
 }
 
 
@@ -99,14 +103,17 @@ def test_transcription_spot_values():
     assert ATARI_APPENDIX.latent_size == 2048
 
 
-@pytest.mark.parametrize("param,value,fragment", [
-    (Param("env_id", "str", "", CONTROL_ENV_IDS), "Pong-v5", "'env_id' = 'Pong-v5'"),
-    (Param("max_horizon", "int", "", minimum=1), 0, ">= 1"),
-    (Param("runs", "int", "", minimum=1), -3, "'runs'"),
-    (Param("runs", "int", "", minimum=1), 2.5, "expected int"),
-    (Param("env_ids", "list[str]", "", CONTROL_ENV_IDS), "['CartPole-v1']", "a list arrived as a string"),
-    (Param("flag", "bool", ""), "yes", "expected bool"),
-])
+@pytest.mark.parametrize(
+    "param,value,fragment",
+    [
+        (Param("env_id", "str", "", CONTROL_ENV_IDS), "Pong-v5", "'env_id' = 'Pong-v5'"),
+        (Param("max_horizon", "int", "", minimum=1), 0, ">= 1"),
+        (Param("runs", "int", "", minimum=1), -3, "'runs'"),
+        (Param("runs", "int", "", minimum=1), 2.5, "expected int"),
+        (Param("env_ids", "list[str]", "", CONTROL_ENV_IDS), "['CartPole-v1']", "a list arrived as a string"),
+        (Param("flag", "bool", ""), "yes", "expected bool"),
+    ],
+)
 def test_bad_parameters_name_the_parameter(param, value, fragment):
     with pytest.raises(ParameterError) as err:
         param.check(value)

@@ -1,4 +1,5 @@
 """Models, buffers and rollouts: shapes, a linear system's n-step map, episode boundaries, sampling."""
+
 import torch
 
 from paperlib.buffers import PopulationBuffer
@@ -43,7 +44,7 @@ def test_multi_step_model_recovers_the_n_step_map_of_a_linear_system():
     model.update(buffer, episode=0)
     test = linear_episodes(runs, 50, seed=123)
     s0 = test.obs[:, :40]
-    acts = torch.stack([test.actions[:, t:t + 40] for t in range(n)], -1)  # (R, 40, n)
+    acts = torch.stack([test.actions[:, t : t + 40] for t in range(n)], -1)  # (R, 40, n)
     pred = model.predict(s0, acts)  # (R, n, 40, 2)
     for l in range(1, n + 1):
         truth = true_n_step(s0, acts[..., :l])
@@ -94,8 +95,15 @@ def test_windows_never_cross_an_episode_boundary():
         obs = torch.zeros(runs, T + 1, 2)
         obs[..., 0] = e  # episode id
         obs[..., 1] = torch.arange(T + 1).float()  # time step
-        buffer.add(Episodes(obs, torch.zeros(runs, T, dtype=torch.int64), torch.zeros(runs, T), lengths,
-                            torch.ones(runs, dtype=torch.bool)))
+        buffer.add(
+            Episodes(
+                obs,
+                torch.zeros(runs, T, dtype=torch.int64),
+                torch.zeros(runs, T),
+                lengths,
+                torch.ones(runs, dtype=torch.bool),
+            )
+        )
         w = buffer.sample_windows(RunStreams([3, 4]), ("test", e), torch.arange(1, 11), 64)
         same_episode = w.start[..., 0] == w.end[..., 0]
         steps = w.end[..., 1] - w.start[..., 1]
@@ -152,7 +160,6 @@ def test_reward_and_termination_models_learn():
     torch.testing.assert_close(term.prior_logit, torch.full((runs,), float(torch.tensor(1 / 99).log())))
     w = buffer.sample_by_outcome(streams, ("check", 1), 32)
     assert w.terminal[:, 0].all() and not w.terminal[:, 1].any() and w.valid.all()
-
 
 
 def test_predictions_stay_inside_the_observation_space():

@@ -1,4 +1,5 @@
 """Stacked networks: the hand-written backward against autograd, the fused per-run Adam against torch's."""
+
 import pytest
 import torch
 
@@ -56,8 +57,13 @@ def test_stacked_adam_is_one_torch_adam_per_run_with_its_own_step_size():
     w = torch.randn(runs * heads, 3, 5, requires_grad=True)
     b = torch.randn(runs * heads, 1, 5, requires_grad=True)
     opt = StackedAdam([w, b], lrs, runs)
-    solo = [(w[r * heads:(r + 1) * heads].detach().clone().requires_grad_(),
-             b[r * heads:(r + 1) * heads].detach().clone().requires_grad_()) for r in range(runs)]
+    solo = [
+        (
+            w[r * heads : (r + 1) * heads].detach().clone().requires_grad_(),
+            b[r * heads : (r + 1) * heads].detach().clone().requires_grad_(),
+        )
+        for r in range(runs)
+    ]
     solo_opts = [torch.optim.Adam(ps, lr=lr) for ps, lr in zip(solo, lrs)]
     g = torch.Generator().manual_seed(0)
     for _ in range(6):

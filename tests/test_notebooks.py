@@ -1,4 +1,5 @@
 """Every notebook: clean sources, a `parameters` cell first, validation second; the CLI around them."""
+
 import nbformat
 import pytest
 
@@ -18,8 +19,9 @@ def test_notebook_is_clean_and_parameterised(path):
     text = path.read_text()
     nb = nbformat.reads(text, as_version=4)
     assert nb.metadata["kernelspec"]["name"] == "python3"
-    assert nbclean._serialise(nbclean.clean(nbformat.reads(text, as_version=4))) == text, \
+    assert nbclean._serialise(nbclean.clean(nbformat.reads(text, as_version=4))) == text, (
         f"run: python -m paperlib.nbclean {path}"
+    )
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert code[0].metadata.get("tags") == ["parameters"]
     assert ".resolve(globals())" in code[1].source
@@ -39,8 +41,25 @@ def test_cli_list_and_bad_only(capsys):
 def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(tmp_path):
     import pandas as pd
 
-    assert main(["reproduce", "--preset", "smoke", "--only", "00_theory", "03_breakout", "04_report",
-                 "--output-dir", str(tmp_path), "--quiet", "--workers", "2"]) == 0
+    assert (
+        main(
+            [
+                "reproduce",
+                "--preset",
+                "smoke",
+                "--only",
+                "00_theory",
+                "03_breakout",
+                "04_report",
+                "--output-dir",
+                str(tmp_path),
+                "--quiet",
+                "--workers",
+                "2",
+            ]
+        )
+        == 0
+    )
     base = tmp_path / "smoke"
     out = base / "00_theory"
     assert (out / "00_theory.ipynb").exists()
@@ -52,8 +71,9 @@ def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(tmp_path):
     assert set(claims.loc[claims.notebook.isin(["01_accuracy", "02_planning"]), "verdict"]) == {"missing"}
     assert "theory.gamma_n_fixed_point" in (base / "REPORT.md").read_text()
     # A rerun of one notebook replaces its own timing and keeps the others'.
-    assert main(["reproduce", "--preset", "smoke", "--only", "00_theory", "--output-dir", str(tmp_path),
-                 "--quiet"]) == 0
+    assert (
+        main(["reproduce", "--preset", "smoke", "--only", "00_theory", "--output-dir", str(tmp_path), "--quiet"]) == 0
+    )
     again = pd.read_csv(base / "timings.csv")
     assert len(again) == 3 and again.set_index("notebook").loc["00_theory", "workers"] == 1
 

@@ -1,4 +1,5 @@
 """Planning (Algorithm 1): targets against hand-computed cases, termination, budgets, seeds, the notebook."""
+
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -7,19 +8,26 @@ import pandas as pd
 import papermill
 import pytest
 import torch
-
 from conftest import run_notebook
+
 from paperlib.buffers import PopulationBuffer
 from paperlib.config import APPENDIX, ParameterError
 from paperlib.envs import Episodes
 from paperlib.experiments import TUNING_SEED
-from paperlib.rng import run_seeds
 from paperlib.models import MultiStepModel, OneStepModel, TerminationModel
 from paperlib.planning import CRITICS, algorithm1_target, bootstrap_exponent, n_step_target
-from paperlib.planning_experiment import (PLANNING_CRITIC_LR, SPEC, TUNING_RUNS_PER_LR, PlanningConfig,
-                                          PlanningExperiment, episode_auroc, populations, run_planning,
-                                          tuning_path)
-from paperlib.rng import RunStreams
+from paperlib.planning_experiment import (
+    PLANNING_CRITIC_LR,
+    SPEC,
+    TUNING_RUNS_PER_LR,
+    PlanningConfig,
+    PlanningExperiment,
+    episode_auroc,
+    populations,
+    run_planning,
+    tuning_path,
+)
+from paperlib.rng import RunStreams, run_seeds
 from paperlib.rollout import policy_rollout, sample_multi_step, sample_one_step
 
 A_MAT = np.array([[0.9, 0.2], [-0.2, 0.9]])
@@ -28,8 +36,12 @@ C_REW = np.array([1.0, -0.5])  # r(s, a, s') = c·s'
 V_VEC = np.array([2.0, 1.0])  # V(s) = v·s
 GAMMA = 0.9
 
-FAST = replace(APPENDIX["CartPole-v1"], transition_batches_per_episode=4, critic_batches_per_episode=3,
-               reward_batches_per_episode=2)
+FAST = replace(
+    APPENDIX["CartPole-v1"],
+    transition_batches_per_episode=4,
+    critic_batches_per_episode=3,
+    reward_batches_per_episode=2,
+)
 
 
 def linear_world(action_of_state=None, terminal=None):
@@ -44,8 +56,17 @@ def linear_world(action_of_state=None, terminal=None):
     agent = SimpleNamespace(gamma=GAMMA, streams=RunStreams([3, 4]), probs=probs, expected_q=lambda s: s @ v)
 
     def sampler(s0, a0, n, key):
-        return policy_rollout(lambda i, s, a: s[i] @ A.T + B.T[a[i]], probs, s0, a0, n, agent.streams, key,
-                              reward=lambda s, a, s1: s1 @ c, terminal=terminal)
+        return policy_rollout(
+            lambda i, s, a: s[i] @ A.T + B.T[a[i]],
+            probs,
+            s0,
+            a0,
+            n,
+            agent.streams,
+            key,
+            reward=lambda s, a, s1: s1 @ c,
+            terminal=terminal,
+        )
 
     return agent, sampler
 
@@ -55,9 +76,9 @@ def hand_target(s0, a0, n, exponent):
     s, a, g = np.array(s0, dtype=float), int(a0), 0.0
     for i in range(n):
         s = A_MAT @ s + B_MAT[:, a]
-        g += GAMMA ** i * (C_REW @ s)
+        g += GAMMA**i * (C_REW @ s)
         a = 0
-    return g + GAMMA ** exponent * (V_VEC @ s)
+    return g + GAMMA**exponent * (V_VEC @ s)
 
 
 def windows_of(s0, a0):
@@ -88,16 +109,29 @@ def test_per_run_horizons_equal_separate_horizons():
 
 def test_a_predicted_terminal_stops_reward_and_bootstrap():
     # The state's first coordinate counts steps (s' = s + e₀): terminal from step 2 on, half-terminal at 1.
-    agent = SimpleNamespace(gamma=GAMMA, streams=RunStreams([0]), probs=lambda s: torch.full((*s.shape[:-1], 2), 0.5),
-                            expected_q=lambda s: torch.full(s.shape[:-1], 100.0))
+    agent = SimpleNamespace(
+        gamma=GAMMA,
+        streams=RunStreams([0]),
+        probs=lambda s: torch.full((*s.shape[:-1], 2), 0.5),
+        expected_q=lambda s: torch.full(s.shape[:-1], 100.0),
+    )
     p_end = {1: 0.5, 2: 1.0}
 
     def terminal(s):
         return torch.tensor([p_end.get(int(round(float(x))), 0.0) for x in s[..., 0].flatten()]).view(s.shape[:-1])
 
     def sampler(s0, a0, n, key):
-        return policy_rollout(lambda i, s, a: s[i] + torch.tensor([1.0, 0.0]), agent.probs, s0, a0, n, agent.streams,
-                              key, reward=lambda s, a, s1: torch.ones(s1.shape[:-1]), terminal=terminal)
+        return policy_rollout(
+            lambda i, s, a: s[i] + torch.tensor([1.0, 0.0]),
+            agent.probs,
+            s0,
+            a0,
+            n,
+            agent.streams,
+            key,
+            reward=lambda s, a, s1: torch.ones(s1.shape[:-1]),
+            terminal=terminal,
+        )
 
     s0, a0 = torch.zeros(1, 1, 2), torch.zeros(1, 1, dtype=torch.int64)
     for n, expected in [(1, 1 + GAMMA * 0.5 * 100), (2, 1 + GAMMA * 0.5 + 0.0), (5, 1 + GAMMA * 0.5)]:
@@ -113,8 +147,16 @@ def test_k_rollouts_are_averaged():
     seen = {}
 
     def sampler(s0, a0, n, key):
-        ro = policy_rollout(lambda i, s, a: s[i] @ A.T + B.T[a[i]], agent.probs, s0, a0, n, agent.streams, key,
-                            reward=lambda s, a, s1: s1 @ c)
+        ro = policy_rollout(
+            lambda i, s, a: s[i] @ A.T + B.T[a[i]],
+            agent.probs,
+            s0,
+            a0,
+            n,
+            agent.streams,
+            key,
+            reward=lambda s, a, s1: s1 @ c,
+        )
         seen["ro"] = ro
         return ro
 
@@ -122,15 +164,20 @@ def test_k_rollouts_are_averaged():
     g = algorithm1_target(agent, sampler, 3, rollouts=5)(windows_of(s0, a0), 0, 0)
     ro = seen["ro"]
     assert ro.states.shape[2] == 20 and not torch.equal(ro.actions[:, :, :4], ro.actions[:, :, 4:8])
-    per = (GAMMA ** torch.arange(3.0)[None, :, None] * ro.rewards).sum(1) + GAMMA ** 3 * (ro.states[:, 3] @ v)
+    per = (GAMMA ** torch.arange(3.0)[None, :, None] * ro.rewards).sum(1) + GAMMA**3 * (ro.states[:, 3] @ v)
     torch.testing.assert_close(g[:, 0], per.view(2, 5, 4).mean(1))
 
 
 def recorded_buffer(terminated: bool) -> PopulationBuffer:
     """Two runs, one episode each of 6 steps with rewards 1, 2, 3, …; s_t = (t, 0)."""
     obs = torch.stack([torch.arange(7.0), torch.zeros(7)], -1)[None].repeat(2, 1, 1)
-    ep = Episodes(obs, torch.zeros(2, 6, dtype=torch.int64), torch.arange(1.0, 7.0)[None].repeat(2, 1),
-                  torch.tensor([6, 6]), torch.tensor([terminated, terminated]))
+    ep = Episodes(
+        obs,
+        torch.zeros(2, 6, dtype=torch.int64),
+        torch.arange(1.0, 7.0)[None].repeat(2, 1),
+        torch.tensor([6, 6]),
+        torch.tensor([terminated, terminated]),
+    )
     buffer = PopulationBuffer(2, 20, 2)
     buffer.add(ep)
     return buffer
@@ -147,9 +194,9 @@ def test_n_step_return_stops_at_the_episode_end(terminated):
         for b in range(64):
             t0 = int(t[r, b])
             m = min(3, 6 - t0)
-            ret = sum(GAMMA ** j * (t0 + j + 1) for j in range(m))
+            ret = sum(GAMMA**j * (t0 + j + 1) for j in range(m))
             end_is_terminal = terminated and t0 + m == 6
-            expected = ret + (0.0 if end_is_terminal else GAMMA ** m * 10 * (t0 + m))
+            expected = ret + (0.0 if end_is_terminal else GAMMA**m * 10 * (t0 + m))
             assert float(g[r, b]) == pytest.approx(expected, rel=1e-5), (t0, terminated)
 
 
@@ -203,11 +250,18 @@ def test_termination_model_is_calibrated_and_discriminates():
     g = torch.Generator().manual_seed(0)
     runs, T = 2, 50
     buffer = PopulationBuffer(runs, 5000, 2)
-    for e in range(60):
+    for _ in range(60):
         obs = torch.rand(runs, T + 1, 2, generator=g)  # non-terminal states in [0, 1)²
         obs[:, T, 0] += 1.5  # the last one is terminal
-        buffer.add(Episodes(obs, torch.zeros(runs, T, dtype=torch.int64), torch.zeros(runs, T),
-                            torch.full((runs,), T), torch.ones(runs, dtype=torch.bool)))
+        buffer.add(
+            Episodes(
+                obs,
+                torch.zeros(runs, T, dtype=torch.int64),
+                torch.zeros(runs, T),
+                torch.full((runs,), T),
+                torch.ones(runs, dtype=torch.bool),
+            )
+        )
     model = TerminationModel(RunStreams([1, 2]), 2, hidden=32, lr=3e-3, batches=300, batch_size=64)
     model.update(buffer, 0)
     torch.testing.assert_close(model.prior_logit, torch.full((runs,), float(np.log(1 / 49))))
@@ -269,11 +323,17 @@ def test_step_sizes_are_the_best_of_the_committed_tuning_sweeps():
             assert float(table.loc[table["auc"].idxmax(), "critic_lr"]) == lr, (env_id, critic)
 
 
-@pytest.mark.parametrize("bad,fragment", [
-    ({"critics": ["model_free", "dyna"]}, "'critics'"), ({"bootstrap": "gamma_n_minus_1"}, "'bootstrap'"),
-    ({"horizons": [0, 2]}, "'horizons'"), ({"horizons": [2, 2]}, "'horizons'"), ({"rollouts": 0}, "'rollouts'"),
-    ({"horizons": "[1, 2]"}, "as YAML"),
-])
+@pytest.mark.parametrize(
+    "bad,fragment",
+    [
+        ({"critics": ["model_free", "dyna"]}, "'critics'"),
+        ({"bootstrap": "gamma_n_minus_1"}, "'bootstrap'"),
+        ({"horizons": [0, 2]}, "'horizons'"),
+        ({"horizons": [2, 2]}, "'horizons'"),
+        ({"rollouts": 0}, "'rollouts'"),
+        ({"horizons": "[1, 2]"}, "as YAML"),
+    ],
+)
 def test_bad_parameters_fail_before_any_work(bad, fragment):
     with pytest.raises(ParameterError, match=fragment):
         SPEC.resolve({"preset": "smoke", **bad})

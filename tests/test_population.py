@@ -1,4 +1,5 @@
 """A population of runs is R independent solo runs computed together."""
+
 from dataclasses import replace
 
 import torch
@@ -19,7 +20,7 @@ def _params(exp):
 
 def _slice(p, run, runs):
     per = p.shape[0] // runs
-    return p[run * per:(run + 1) * per]
+    return p[run * per : (run + 1) * per]
 
 
 def test_streams_are_per_run():
@@ -43,7 +44,7 @@ def test_run_r_of_a_population_equals_a_solo_run():
         rp, rs = pop.step(), solo.step()
         T = int(rs.episodes.lengths[0])
         assert int(rp.episodes.lengths[1]) == T
-        torch.testing.assert_close(rp.episodes.obs[1, :T + 1], rs.episodes.obs[0, :T + 1])
+        torch.testing.assert_close(rp.episodes.obs[1, : T + 1], rs.episodes.obs[0, : T + 1])
         assert torch.equal(rp.episodes.actions[1, :T], rs.episodes.actions[0, :T])
         for name in rs.measured:
             torch.testing.assert_close(rp.measured[name].mse[1], rs.measured[name].mse[0], rtol=1e-4, atol=1e-6)
@@ -59,7 +60,7 @@ def test_changing_one_seed_changes_nothing_in_the_others():
     assert not torch.equal(ra.episodes.obs[0], rb.episodes.obs[0])
     for run in (1, 2):
         T = int(ra.episodes.lengths[run])
-        assert torch.equal(ra.episodes.obs[run, :T + 1], rb.episodes.obs[run, :T + 1])
+        assert torch.equal(ra.episodes.obs[run, : T + 1], rb.episodes.obs[run, : T + 1])
         for pa, pb in zip(_params(a), _params(b)):
             torch.testing.assert_close(_slice(pa, run, 3), _slice(pb, run, 3), rtol=1e-5, atol=1e-7)
 

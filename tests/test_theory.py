@@ -1,4 +1,5 @@
 """Unit tests of paperlib.theory (Sections 2-3 checked exactly) and a papermill run of 00_theory at smoke."""
+
 from __future__ import annotations
 
 import json
@@ -32,8 +33,10 @@ def test_deterministic_mdp_decomposition_equals_composition(approximation):
 def test_stochastic_mdp_has_a_gap_only_for_the_deterministic_approximations():
     mdps = theory.random_mdps(3, 4, 2, 0.2, seed=3)
     composed = theory.compose(mdps, 5)
-    gaps = {a: theory.total_variation(composed, theory.multi_step_decomposition(mdps, 5, a)[0])
-            for a in theory.APPROXIMATIONS}
+    gaps = {
+        a: theory.total_variation(composed, theory.multi_step_decomposition(mdps, 5, a)[0])
+        for a in theory.APPROXIMATIONS
+    }
     assert gaps["exact"].max() < 1e-12
     assert gaps["mean"].max() > 1e-3 and gaps["mode"].max() > 1e-3
     assert gaps["mean"][0].max() < 1e-12  # one step: pi(a|s) T(s, a, .) summed over a is exact
@@ -64,8 +67,7 @@ def test_composition_gap_table_and_claims():
     assert {"mdp", "horizon", "stochasticity", "tv_gap"} <= set(gap.columns)
     assert len(gap) == 4 * 6 * 3 * len(theory.APPROXIMATIONS)
     assert gap[gap.stochasticity == 0].tv_gap_max.max() < 1e-12
-    table = claims.evaluate("00_theory", {"composition_summary": theory.composition_summary(gap)},
-                            available_only=True)
+    table = claims.evaluate("00_theory", {"composition_summary": theory.composition_summary(gap)}, available_only=True)
     assert len(table) == 4 and table.holds.all()
 
 
@@ -77,7 +79,7 @@ def test_lipschitz_constants_are_the_sup_of_the_local_stretch():
         x = system.sample_states(rng, 20000) * 3
         y = x + 1e-6 * rng.normal(size=x.shape)
         a = rng.integers(3, size=len(x))
-        ratio = (np.linalg.norm(system.step(x, a) - system.step(y, a), axis=1) / np.linalg.norm(x - y, axis=1))
+        ratio = np.linalg.norm(system.step(x, a) - system.step(y, a), axis=1) / np.linalg.norm(x - y, axis=1)
         assert ratio.max() <= system.lipschitz * (1 + 1e-6)
         assert ratio.max() >= 0.98 * system.lipschitz  # and the constant is not loose
     assert theory.make_system("linear", 0).lipschitz == pytest.approx(0.95, abs=1e-12)
@@ -160,16 +162,19 @@ def test_explicit_parameters_override_the_preset():
     assert theory.SPEC.resolve({"preset": "quick"}).n_mdps != p.n_mdps
 
 
-@pytest.mark.parametrize("given, names", [
-    ({"max_horizon": 0}, ["'max_horizon'", "0", ">= 1"]),
-    ({"preset": "fast"}, ["'preset'", "'fast'", "smoke", "quick", "paper"]),
-    ({"stochasticity": "0.1"}, ["'stochasticity'", "string"]),
-    ({"stochasticity": [0.0, 1.5]}, ["'stochasticity'", "1.5", "[0, 1]"]),
-    ({"systems": ["cartpole"]}, ["'systems'", "cartpole", "linear", "pendulum"]),
-    ({"gamma": 1.0}, ["'gamma'", "< 1"]),
-    ({"max_horizon": 40}, ["'max_horizon'", "40", "at most"]),
-    ({"n_states": 1}, ["'n_states'", ">= 2"]),
-])
+@pytest.mark.parametrize(
+    "given, names",
+    [
+        ({"max_horizon": 0}, ["'max_horizon'", "0", ">= 1"]),
+        ({"preset": "fast"}, ["'preset'", "'fast'", "smoke", "quick", "paper"]),
+        ({"stochasticity": "0.1"}, ["'stochasticity'", "string"]),
+        ({"stochasticity": [0.0, 1.5]}, ["'stochasticity'", "1.5", "[0, 1]"]),
+        ({"systems": ["cartpole"]}, ["'systems'", "cartpole", "linear", "pendulum"]),
+        ({"gamma": 1.0}, ["'gamma'", "< 1"]),
+        ({"max_horizon": 40}, ["'max_horizon'", "40", "at most"]),
+        ({"n_states": 1}, ["'n_states'", ">= 2"]),
+    ],
+)
 def test_bad_parameters_fail_with_a_message_naming_them(given, names):
     with pytest.raises(ParameterError) as err:
         theory.SPEC.resolve({**SMOKE, **given})
@@ -180,9 +185,13 @@ def test_bad_parameters_fail_with_a_message_naming_them(given, names):
 # ---- The notebook under papermill -------------------------------------------------------------------
 def test_notebook_runs_under_papermill_at_smoke(tmp_path):
     papermill = pytest.importorskip("papermill")
-    papermill.execute_notebook(str(theory.SPEC.path), str(tmp_path / "00_theory.ipynb"),
-                               parameters={"preset": "smoke", "output_dir": str(tmp_path), "n_mdps": 2},
-                               kernel_name="python3", progress_bar=False)
+    papermill.execute_notebook(
+        str(theory.SPEC.path),
+        str(tmp_path / "00_theory.ipynb"),
+        parameters={"preset": "smoke", "output_dir": str(tmp_path), "n_mdps": 2},
+        kernel_name="python3",
+        progress_bar=False,
+    )
     gap = pd.read_csv(tmp_path / "composition_gap.csv")
     assert {"mdp", "horizon", "stochasticity", "tv_gap"} <= set(gap.columns)
     assert sorted(gap.mdp.unique()) == [0, 1]  # the explicit parameter reached the notebook
@@ -200,9 +209,13 @@ def test_notebook_runs_under_papermill_at_smoke(tmp_path):
 def test_notebook_fails_fast_on_a_bad_parameter(tmp_path):
     papermill = pytest.importorskip("papermill")
     with pytest.raises(papermill.PapermillExecutionError, match="max_horizon"):
-        papermill.execute_notebook(str(theory.SPEC.path), str(tmp_path / "bad.ipynb"),
-                                   parameters={"preset": "smoke", "output_dir": str(tmp_path), "max_horizon": 0},
-                                   kernel_name="python3", progress_bar=False)
+        papermill.execute_notebook(
+            str(theory.SPEC.path),
+            str(tmp_path / "bad.ipynb"),
+            parameters={"preset": "smoke", "output_dir": str(tmp_path), "max_horizon": 0},
+            kernel_name="python3",
+            progress_bar=False,
+        )
     assert not (tmp_path / "composition_gap.csv").exists()
 
 

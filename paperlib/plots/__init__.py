@@ -1,4 +1,5 @@
 """Figures for the notebooks: one module per notebook, sharing the style set here."""
+
 from __future__ import annotations
 
 

@@ -1,4 +1,5 @@
 """Figures of the accuracy experiment: the paper's Fig. 3 rows, learning curves, target comparison."""
+
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
@@ -34,8 +35,13 @@ def accuracy_figure(errors: pd.DataFrame, env_id: str, smooth: int | None = None
             if (model, h) in mean.index:
                 curve = mean.loc[(model, h)]
                 ax.plot(curve.index, _smooth(curve, smooth), color=c, label=f"h = {h}")
-        ax.set(yscale="log", xlabel="episode", ylabel=f"squared error (mean over {data['run'].nunique()} runs)",
-               title=f"{env_id}: {MODEL_LABELS[model]}", ylim=(None, top * 2))
+        ax.set(
+            yscale="log",
+            xlabel="episode",
+            ylabel=f"squared error (mean over {data['run'].nunique()} runs)",
+            title=f"{env_id}: {MODEL_LABELS[model]}",
+            ylim=(None, top * 2),
+        )
         ax.legend(fontsize=8, ncol=2)
     auc = auc_summary(data)
     ax = axes[2]
@@ -43,8 +49,12 @@ def accuracy_figure(errors: pd.DataFrame, env_id: str, smooth: int | None = None
         s = auc[auc["model"] == model].sort_values("horizon")
         ax.plot(s["horizon"], s["mean"], color=MODEL_COLOURS[model], label=MODEL_LABELS[model], marker=".")
         ax.fill_between(s["horizon"], s["low"], s["high"], color=MODEL_COLOURS[model], alpha=0.2)
-    ax.set(yscale="log", xlabel="prediction horizon h", ylabel="area under the curve",
-           title=f"AUC, 95% bootstrap CI, {int(auc['runs'].max())} runs")
+    ax.set(
+        yscale="log",
+        xlabel="prediction horizon h",
+        ylabel="area under the curve",
+        title=f"AUC, 95% bootstrap CI, {int(auc['runs'].max())} runs",
+    )
     ax.legend()
     fig.tight_layout()
     return fig
@@ -75,8 +85,11 @@ def stage_figure(errors: pd.DataFrame) -> plt.Figure:
         ax.plot(s["block_start"], s["mean"], marker=".", label=f"{env_id} ({int(s['runs'].max())} runs)")
         ax.fill_between(s["block_start"], s["low"], s["high"], alpha=0.2)
     ax.axhline(0, color="k", lw=0.8)
-    ax.set(xlabel="first episode of the block", ylabel="log(one-step / multi-step error)",
-           title="long horizons (h > H/2), by stage of training")
+    ax.set(
+        xlabel="first episode of the block",
+        ylabel="log(one-step / multi-step error)",
+        title="long horizons (h > H/2), by stage of training",
+    )
     ax.legend()
     fig.tight_layout()
     return fig
@@ -92,8 +105,7 @@ def target_comparison_figure(by_target: dict[str, pd.DataFrame]) -> plt.Figure:
             s = auc[auc["model"] == model].sort_values("horizon")
             ax.plot(s["horizon"], s["mean"], color=MODEL_COLOURS[model], label=MODEL_LABELS[model])
             ax.fill_between(s["horizon"], s["low"], s["high"], color=MODEL_COLOURS[model], alpha=0.2)
-        ax.set(yscale="log", xlabel="prediction horizon h",
-               title=f"target = {target}, {int(auc['runs'].max())} runs")
+        ax.set(yscale="log", xlabel="prediction horizon h", title=f"target = {target}, {int(auc['runs'].max())} runs")
         ax.legend()
     np.atleast_1d(axes)[0].set_ylabel("area under the curve")
     fig.tight_layout()

@@ -1,4 +1,5 @@
 """Figures for notebook 03: held-out error against horizon (Fig. 5), example frames (Fig. 6), training curves."""
+
 from __future__ import annotations
 
 from typing import Any, Mapping
@@ -25,8 +26,11 @@ def error_by_horizon(summary: pd.DataFrame, title: str = "Held-out error on Brea
     style()
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     for model, group in summary.groupby("model", sort=False):
-        kw = ({"color": MODEL_COLOURS[model], "label": MODEL_LABELS[model], "marker": "o"}
-              if model in MODEL_COLOURS else dict(REFERENCE_STYLE))
+        kw = (
+            {"color": MODEL_COLOURS[model], "label": MODEL_LABELS[model], "marker": "o"}
+            if model in MODEL_COLOURS
+            else dict(REFERENCE_STYLE)
+        )
         ax.plot(group["horizon"], group["mean"], **kw)
         ax.fill_between(group["horizon"], group["low"], group["high"], color=kw["color"], alpha=0.2, lw=0)
     ax.set_xlabel("prediction horizon (steps of 4 frames)")
@@ -49,8 +53,12 @@ def examples(ex: Mapping[str, Any]):
     """Rows of (input frame, true frame h steps on, one-step h-step, multi-step h-step) (Fig. 6)."""
     style()
     h = ex["horizon"]
-    cols = [("input", "input frame $s_t$"), ("true", f"true frame $s_{{t+{h}}}$"),
-            ("one_step", f"one-step, {h}-step rollout"), ("multi_step", f"multi-step, {h}-step")]
+    cols = [
+        ("input", "input frame $s_t$"),
+        ("true", f"true frame $s_{{t+{h}}}$"),
+        ("one_step", f"one-step, {h}-step rollout"),
+        ("multi_step", f"multi-step, {h}-step"),
+    ]
     rows = len(ex["start"])
     H, W = ex["input"].shape[-2:]
     fig, axes = plt.subplots(rows, 4, figsize=(4 * 2.2, rows * 2.2 * H / W + 0.4), squeeze=False)
@@ -74,26 +82,45 @@ def training_curves(results: Mapping[str, Any], window: int = 50):
     measured, held-out MSE at h = 1 and averaged over h = 1..n, with copying the last frame as the
     reference (its value on the same start states)."""
     style()
-    curves = {kind: pd.DataFrame(res.held_out, columns=["update", "seed", "h1", "mean", "ref_h1", "ref_mean"])
-              for kind, res in results.items() if len(res.held_out)}
+    curves = {
+        kind: pd.DataFrame(res.held_out, columns=["update", "seed", "h1", "mean", "ref_h1", "ref_mean"])
+        for kind, res in results.items()
+        if len(res.held_out)
+    }
     panels = 1 + 2 * bool(curves)
     fig, axes = plt.subplots(1, panels, figsize=(4.6 * panels, 3.6), squeeze=False)
     ax = axes[0, 0]
     for kind, res in results.items():
         losses = pd.DataFrame(res.losses).rolling(window, min_periods=1).mean()
         for s in losses.columns:
-            ax.plot(np.arange(1, len(losses) + 1), losses[s], color=MODEL_COLOURS[kind], lw=1,
-                    label=MODEL_LABELS[kind] if s == 0 else None)
+            ax.plot(
+                np.arange(1, len(losses) + 1),
+                losses[s],
+                color=MODEL_COLOURS[kind],
+                lw=1,
+                label=MODEL_LABELS[kind] if s == 0 else None,
+            )
     seeds = len(next(iter(results.values())).seeds)
-    ax.set(yscale="log", xlabel="update", ylabel="training MSE (moving average)",
-           title=f"training, {seeds} seed{'s' * (seeds != 1)} per model")
+    ax.set(
+        yscale="log",
+        xlabel="update",
+        ylabel="training MSE (moving average)",
+        title=f"training, {seeds} seed{'s' * (seeds != 1)} per model",
+    )
     ax.legend(frameon=False)
-    for ax, (col, ref, title) in zip(axes[0, 1:], [("h1", "ref_h1", "held-out, h = 1"),
-                                                   ("mean", "ref_mean", "held-out, mean over h = 1..n")]):
+    for ax, (col, ref, title) in zip(
+        axes[0, 1:], [("h1", "ref_h1", "held-out, h = 1"), ("mean", "ref_mean", "held-out, mean over h = 1..n")]
+    ):
         for kind, c in curves.items():
             for i, (_, g) in enumerate(c.groupby("seed")):
-                ax.plot(g["update"], g[col], color=MODEL_COLOURS[kind], marker=".", lw=1,
-                        label=MODEL_LABELS[kind] if i == 0 else None)
+                ax.plot(
+                    g["update"],
+                    g[col],
+                    color=MODEL_COLOURS[kind],
+                    marker=".",
+                    lw=1,
+                    label=MODEL_LABELS[kind] if i == 0 else None,
+                )
         c = next(iter(curves.values()))
         ax.axhline(c[ref].iloc[0], **REFERENCE_STYLE)
         ax.set(yscale="log", xlabel="update", ylabel="held-out MSE per pixel", title=title)
@@ -102,9 +129,11 @@ def training_curves(results: Mapping[str, Any], window: int = 50):
     return fig
 
 
-OBJECT_PANELS = (("paddle_error", "paddle error (native pixels)"),
-                 ("ball_found_rate", "true balls found in the prediction"),
-                 ("ball_error", "ball error where found (native pixels)"))
+OBJECT_PANELS = (
+    ("paddle_error", "paddle error (native pixels)"),
+    ("ball_found_rate", "true balls found in the prediction"),
+    ("ball_error", "ball error where found (native pixels)"),
+)
 
 
 def object_errors(summary: pd.DataFrame) -> plt.Figure:
@@ -114,8 +143,11 @@ def object_errors(summary: pd.DataFrame) -> plt.Figure:
     fig, axes = plt.subplots(1, len(OBJECT_PANELS), figsize=(5 * len(OBJECT_PANELS), 3.6))
     for ax, (metric, title) in zip(axes, OBJECT_PANELS):
         for model, g in summary[summary["metric"] == metric].groupby("model", sort=False):
-            kw = ({"color": MODEL_COLOURS[model], "label": MODEL_LABELS[model], "marker": "o"}
-                  if model in MODEL_COLOURS else dict(REFERENCE_STYLE))
+            kw = (
+                {"color": MODEL_COLOURS[model], "label": MODEL_LABELS[model], "marker": "o"}
+                if model in MODEL_COLOURS
+                else dict(REFERENCE_STYLE)
+            )
             ax.plot(g["horizon"], g["mean"], **kw)
             ax.fill_between(g["horizon"], g["low"], g["high"], color=kw["color"], alpha=0.2, lw=0)
         ax.set(xlabel="prediction horizon (steps of 4 frames)", title=title)

@@ -1,4 +1,5 @@
 """Figures of the planning experiment: the paper's Fig. 4 (returns, AUC against horizon) and diagnostics."""
+
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
@@ -8,10 +9,18 @@ import pandas as pd
 from ..analysis import curve, planning_auc_summary
 from . import style
 
-CRITIC_COLOURS = {"model_free": "#000000", "model_free_nstep": "#999999", "one_step": "#d55e00",
-                  "multi_step": "#0072b2"}
-CRITIC_LABELS = {"model_free": "model-free TD(0)", "model_free_nstep": "model-free n-step",
-                 "one_step": "one-step model", "multi_step": "multi-step model"}
+CRITIC_COLOURS = {
+    "model_free": "#000000",
+    "model_free_nstep": "#999999",
+    "one_step": "#d55e00",
+    "multi_step": "#0072b2",
+}
+CRITIC_LABELS = {
+    "model_free": "model-free TD(0)",
+    "model_free_nstep": "model-free n-step",
+    "one_step": "one-step model",
+    "multi_step": "multi-step model",
+}
 
 
 def _mean_curve(df: pd.DataFrame, column: str, smooth: int) -> pd.Series:
@@ -57,8 +66,11 @@ def returns_figure(returns: pd.DataFrame, best: dict[tuple[str, str], int], poin
         for critic, h, sel in _at_best(data, env_id, best):
             c = curve(sel, "return", points=points)
             _band(ax, c["episode"], c["iqm"], c["low"], c["high"], critic, _label(critic, h))
-        ax.set(xlabel="episode", ylabel="return (IQM over runs)",
-               title=f"{env_id}: each critic at its best horizon, {_runs(data)} runs")
+        ax.set(
+            xlabel="episode",
+            ylabel="return (IQM over runs)",
+            title=f"{env_id}: each critic at its best horizon, {_runs(data)} runs",
+        )
         ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
@@ -73,8 +85,11 @@ def profiles_figure(profiles: pd.DataFrame) -> plt.Figure:
         p = profiles[profiles["env_id"] == env_id]
         for (critic, h), c in p.groupby(["critic", "horizon"], sort=False):
             _band(ax, c["tau"], c["fraction"], c["low"], c["high"], critic, _label(critic, h), alpha=0.12)
-        ax.set(xlabel="return AUC τ", ylabel="fraction of runs with AUC > τ",
-               title=f"{env_id}: performance profile, {int(p['runs'].max())} runs")
+        ax.set(
+            xlabel="return AUC τ",
+            ylabel="fraction of runs with AUC > τ",
+            title=f"{env_id}: performance profile, {int(p['runs'].max())} runs",
+        )
         ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
@@ -101,10 +116,14 @@ def auc_figure(returns: pd.DataFrame) -> plt.Figure:
                     ax.axhspan(low, high, color=colour, alpha=0.08)
                 continue
             yerr = np.clip(np.vstack([c["mean"] - c["low"], c["high"] - c["mean"]]), 0, None)
-            ax.errorbar(c["horizon"], c["mean"], yerr=yerr, color=colour, marker="o", capsize=3,
-                        label=CRITIC_LABELS[critic])
-        ax.set(xlabel="horizon n", ylabel="return AUC (mean over episodes)",
-               title=f"{env_id}: AUC, 95% bootstrap CI, {int(s['runs'].max())} runs")
+            ax.errorbar(
+                c["horizon"], c["mean"], yerr=yerr, color=colour, marker="o", capsize=3, label=CRITIC_LABELS[critic]
+            )
+        ax.set(
+            xlabel="horizon n",
+            ylabel="return AUC (mean over episodes)",
+            title=f"{env_id}: AUC, 95% bootstrap CI, {int(s['runs'].max())} runs",
+        )
         if horizons:
             ax.set_xticks(horizons)
         ax.legend(fontsize=8)
@@ -112,18 +131,22 @@ def auc_figure(returns: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-def diagnostics_figure(diagnostics: pd.DataFrame, best: dict[tuple[str, str], int],
-                       smooth: int | None = None) -> plt.Figure:
+def diagnostics_figure(
+    diagnostics: pd.DataFrame, best: dict[tuple[str, str], int], smooth: int | None = None
+) -> plt.Figure:
     """Per critic at its best horizon, by episode: the critic's mean Q(s_t, a_t) (solid) against the
     true mean discounted return of the episode (dashed), and the models' held-out errors."""
     style()
-    panels = [("termination_auroc", "termination AUROC", "linear"),
-              ("termination_brier", "termination Brier score", "log"),
-              ("reward_mse", "reward model squared error", "log"),
-              ("transition_mse", "transition error at the critic's n", "log")]
+    panels = [
+        ("termination_auroc", "termination AUROC", "linear"),
+        ("termination_brier", "termination Brier score", "log"),
+        ("reward_mse", "reward model squared error", "log"),
+        ("transition_mse", "transition error at the critic's n", "log"),
+    ]
     env_ids = sorted(diagnostics["env_id"].unique())
-    fig, axes = plt.subplots(len(env_ids), 1 + len(panels), figsize=(4.2 * (1 + len(panels)), 3.4 * len(env_ids)),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        len(env_ids), 1 + len(panels), figsize=(4.2 * (1 + len(panels)), 3.4 * len(env_ids)), squeeze=False
+    )
     for row, env_id in zip(axes, env_ids):
         d = diagnostics[diagnostics["env_id"] == env_id]
         k = smooth or max(1, d["episode"].nunique() // 20)
@@ -136,8 +159,9 @@ def diagnostics_figure(diagnostics: pd.DataFrame, best: dict[tuple[str, str], in
                 if col in sel and sel[col].notna().any():
                     c = _mean_curve(sel.dropna(subset=[col]), col, k)
                     ax.plot(c.index, c, color=colour, label=label)
-        row[0].set(xlabel="episode", ylabel=env_id,
-                   title=f"critic Q (solid), true return (dashed); mean of {_runs(d)} runs")
+        row[0].set(
+            xlabel="episode", ylabel=env_id, title=f"critic Q (solid), true return (dashed); mean of {_runs(d)} runs"
+        )
         row[0].legend(fontsize=7)
         for ax, (_, title, scale) in zip(row[1:], panels):
             ax.set(xlabel="episode", title=title, yscale=scale)

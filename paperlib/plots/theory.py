@@ -1,4 +1,5 @@
 """Figures of the theory notebook: composition gap on finite MDPs, compounding error against its bound."""
+
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
@@ -20,8 +21,9 @@ def plot_composition_gap(gap: pd.DataFrame) -> plt.Figure:
     """TV(composed T^n, decomposed T^n) against horizon, one panel per approximation, one line per kappa."""
     style()
     approximations = [a for a in APPROXIMATION_TITLES if a in set(gap.approximation)]
-    fig, axes = plt.subplots(1, len(approximations), figsize=(4.2 * len(approximations), 3.4),
-                             sharey=True, squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(approximations), figsize=(4.2 * len(approximations), 3.4), sharey=True, squeeze=False
+    )
     kappas = sorted(gap.stochasticity.unique())
     colours = plt.get_cmap("viridis")([i / max(len(kappas) - 1, 1) for i in range(len(kappas))])
     for ax, approximation in zip(axes[0], approximations):
@@ -48,10 +50,22 @@ def plot_compounding_error(compounding: pd.DataFrame) -> plt.Figure:
         sub = compounding[compounding.system == system]
         for model in ("one_step", "multi_step"):
             m = sub[sub.model == model]
-            ax.plot(m.horizon, m.error, color=MODEL_COLOURS[model], marker="o", ms=3,
-                    label=f"{COMPOUNDING_LABELS[model]}: mean")
-            ax.plot(m.horizon, m.error_max, color=MODEL_COLOURS[model], ls="--", lw=1,
-                    label=f"{COMPOUNDING_LABELS[model]}: max")
+            ax.plot(
+                m.horizon,
+                m.error,
+                color=MODEL_COLOURS[model],
+                marker="o",
+                ms=3,
+                label=f"{COMPOUNDING_LABELS[model]}: mean",
+            )
+            ax.plot(
+                m.horizon,
+                m.error_max,
+                color=MODEL_COLOURS[model],
+                ls="--",
+                lw=1,
+                label=f"{COMPOUNDING_LABELS[model]}: max",
+            )
         bound = sub[sub.model == "one_step"]
         ax.plot(bound.horizon, bound.bound, color="black", ls=":", label=r"bound $\epsilon\sum_{i<n}K^i$")
         ax.set_yscale("log")
