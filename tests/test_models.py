@@ -169,3 +169,48 @@ def test_predictions_stay_inside_the_observation_space():
     one.target_std.fill_(100.0)  # an untrained, wildly scaled model
     roll = one.rollout(torch.randn(1, 16, 2), torch.randint(0, 2, (1, 16, 10)))
     assert roll[..., 0].abs().max() <= 1.0 and roll[..., 1].abs().max() > 1.0
+
+
+class _Exact:
+    """A multi-step "model" that knows the system: T^l(s, a_0..a_{l-1}) exactly."""
+
+    def predict(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        acts = actions.clamp(min=0)  # -1 marks actions past an episode's end, whose errors are not counted
+        return torch.stack([true_n_step(state, acts[..., :l]) for l in range(1, actions.shape[-1] + 1)], 1)
+
+
+class _NoChange:
+    """A multi-step "model" that predicts that nothing moves."""
+
+    def predict(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        return state[:, None].expand(-1, actions.shape[-1], -1, -1)
+
+
+def test_prediction_errors_are_zero_for_the_true_model_and_by_hand_for_no_change():
+    ep = linear_episodes(2, 12, seed=3)
+    ep.lengths = torch.tensor([12, 7])
+    H = 6
+    exact = prediction_errors(_Exact(), ep, H)
+    assert torch.isfinite(exact.mse).all() and float(exact.mse.abs().max()) < 1e-10
+    # The one-step model, given the true one-step map, must also be exact: only if its rollout feeds
+    # each prediction back is ŝ_h = s_{t+h}.
+    one = OneStepModel(RunStreams([0, 1]), 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4)
+    one.predict = lambda s, a: true_n_step(s, a.clamp(min=0)[..., None])
+    assert float(prediction_errors(one, ep, H).mse.abs().max()) < 1e-10
+    # "Nothing moves": the error at h is the mean over t <= T - h of |s_{t+h} - s_t|² / d, by hand.
+    still = prediction_errors(_NoChange(), ep, H)
+    for r in range(2):
+        T = int(ep.lengths[r])
+        for h in range(1, H + 1):
+            sq = [float(((ep.obs[r, t + h] - ep.obs[r, t]) ** 2).mean()) for t in range(T - h + 1)]
+            assert abs(float(still.mse[r, h - 1]) - sum(sq) / len(sq)) < 1e-6, (r, h)
+            assert int(still.count[r, h - 1]) == len(sq)
+
+
+def test_one_step_rollout_of_a_linear_map_is_its_matrix_power():
+    one = OneStepModel(RunStreams([0]), 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4)
+    one.predict = lambda s, a: s @ A_MAT.T  # a known one-step model that ignores the action
+    s = torch.randn(1, 4, 2)
+    out = one.rollout(s, torch.zeros(1, 4, 5, dtype=torch.int64))
+    for h in range(1, 6):
+        torch.testing.assert_close(out[:, h - 1], s @ torch.linalg.matrix_power(A_MAT, h).T)
