@@ -579,9 +579,9 @@ SPEC = NotebookSpec(
         Param(
             "max_episode_steps", "int", "cap on an episode's steps; None: play to game over", minimum=1, nullable=True
         ),
-        Param("epsilon", "float", "ε of the ε-greedy controller that records the data", minimum=0),
+        Param("epsilon", "float", "ε of the ε-greedy controller that records the data", minimum=0, maximum=1),
         Param("frame_skip", "int", "emulator frames per step (v5 default 4)", minimum=1),
-        Param("sticky_prob", "float", "sticky-action probability (v5 default 0.25; ours 0)", minimum=0),
+        Param("sticky_prob", "float", "sticky-action probability (v5 default 0.25; ours 0)", minimum=0, maximum=1),
         Param("frame_size", "str", "frame height x width after area resizing", FRAME_SIZES),
         Param("grayscale", "bool", "one luminance channel instead of RGB"),
         Param("history", "int", "stacked input frames (Oh et al.: 4)", minimum=1),
@@ -703,12 +703,6 @@ SPEC = NotebookSpec(
 
 def check_params(p) -> None:
     """Checks that span parameters (SPEC checks each alone); raises ParameterError."""
-    if p.sticky_prob > 1:
-        raise ParameterError(
-            f"parameter 'sticky_prob' = {p.sticky_prob!r} is not allowed: expected a probability in [0, 1]"
-        )
-    if p.epsilon > 1:
-        raise ParameterError(f"parameter 'epsilon' = {p.epsilon!r} is not allowed: expected a probability in [0, 1]")
     if p.max_episode_steps is not None and p.max_episode_steps < p.history + p.max_horizon:
         raise ParameterError(
             f"parameter 'max_episode_steps' = {p.max_episode_steps!r} is not allowed: "

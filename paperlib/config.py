@@ -168,6 +168,7 @@ class Param:
     help: str
     choices: tuple[Any, ...] | None = None
     minimum: float | None = None
+    maximum: float | None = None  # inclusive, like minimum
     nullable: bool = False  # ``None`` is a legal final value (e.g. output_dir, device)
 
     def allowed(self) -> str:
@@ -178,8 +179,12 @@ class Param:
                 if not self.kind.startswith("list")
                 else f"a list of values from {list(self.choices)}"
             ]
-        if self.minimum is not None:
+        if self.minimum is not None and self.maximum is not None:
+            parts.append(f"in [{self.minimum:g}, {self.maximum:g}]")
+        elif self.minimum is not None:
             parts.append(f">= {self.minimum:g}")
+        elif self.maximum is not None:
+            parts.append(f"<= {self.maximum:g}")
         if self.nullable:
             parts.append("or None")
         return " ".join(parts)
@@ -202,7 +207,8 @@ class Param:
             if not isinstance(value, (list, tuple)):
                 raise self.fail(value)
             item_kind = self.kind[5:-1]
-            items = [Param(self.name, item_kind, self.help, self.choices, self.minimum).check(v) for v in value]
+            item = Param(self.name, item_kind, self.help, self.choices, self.minimum, self.maximum)
+            items = [item.check(v) for v in value]
             if not items:
                 raise self.fail(value, "the list is empty")
             return list(items)
@@ -225,6 +231,8 @@ class Param:
         if self.choices is not None and value not in self.choices:
             raise self.fail(value)
         if self.minimum is not None and value < self.minimum:
+            raise self.fail(value)
+        if self.maximum is not None and value > self.maximum:
             raise self.fail(value)
         return value
 

@@ -33,9 +33,6 @@ class TheorySpec(NotebookSpec):
     def resolve(self, given: Mapping[str, Any]) -> Params:
         p = super().resolve(given)
         params = {q.name: q for q in self.all_params}
-        bad = [k for k in p.stochasticity if k > 1]
-        if bad:
-            raise params["stochasticity"].fail(p.stochasticity, "every mixing weight must be in [0, 1]")
         if not p.gamma < 1:
             raise params["gamma"].fail(p.gamma, "the discount must be < 1 for Q^pi to exist")
         size = p.n_mdps * p.n_states**2 * p.n_actions**p.max_horizon
@@ -65,6 +62,7 @@ SPEC = TheorySpec(
             "list[float]",
             "mixing weights kappa in [0, 1] of noise in T^1 (0: deterministic)",
             minimum=0,
+            maximum=1,
         ),
         Param("epsilon", "float", "error of the one-step model and of each direct n-step model", minimum=0),
         Param("systems", "list[str]", "dynamical systems of the compounding-error study", choices=SYSTEMS),

@@ -241,8 +241,8 @@ def test_bad_parameters_fail_before_work(tmp_path):
         smoke_params(tmp_path, frame_size="100x100")
     with pytest.raises(ParameterError, match="device"):
         smoke_params(tmp_path, device="tpu")
-    with pytest.raises(ParameterError, match="sticky_prob"):
-        V.check_params(smoke_params(tmp_path, sticky_prob=1.5))
+    with pytest.raises(ParameterError, match=r"'sticky_prob' = 1.5 .*is not allowed: expected float in \[0, 1\]"):
+        smoke_params(tmp_path, sticky_prob=1.5)
 
 
 # ---------------------------------------------------------------------------------- training

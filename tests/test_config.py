@@ -112,6 +112,9 @@ def test_transcription_spot_values():
         (Param("runs", "int", "", minimum=1), 2.5, "expected int"),
         (Param("env_ids", "list[str]", "", CONTROL_ENV_IDS), "['CartPole-v1']", "a list arrived as a string"),
         (Param("flag", "bool", ""), "yes", "expected bool"),
+        (Param("epsilon", "float", "", minimum=0, maximum=1), 1.5, "expected float in [0, 1]"),
+        (Param("cap", "int", "", maximum=10), 11, "expected int <= 10"),
+        (Param("kappas", "list[float]", "", minimum=0, maximum=1), [0.5, 2.0], "'kappas' = 2.0"),
     ],
 )
 def test_bad_parameters_name_the_parameter(param, value, fragment):
