@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from conftest import run_notebook
 
 from paperlib import breakout as B
 from paperlib import breakout_experiment as V
@@ -25,11 +26,6 @@ TINY = B.RecordConfig(
     grayscale=True,
     seed=0,
 )
-
-
-@pytest.fixture(autouse=True)
-def _outputs(tmp_path, monkeypatch):
-    monkeypatch.setenv("PAPERLIB_OUTPUT_ROOT", str(tmp_path / "outputs"))
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -351,17 +347,7 @@ def test_trained_check_and_summaries_are_per_seed():
 
 # ---------------------------------------------------------------------------------- notebook
 def test_notebook_smoke_run_writes_breakout_csv(tmp_path):
-    import papermill
-
-    out = tmp_path / "nb"
-    papermill.execute_notebook(
-        str(V.SPEC.path),
-        str(tmp_path / "03.ipynb"),
-        kernel_name="python3",
-        parameters={"preset": "smoke", "output_dir": str(out)},
-        progress_bar=False,
-        cwd=str(tmp_path),
-    )
+    out = run_notebook("03_breakout", tmp_path)
     df = pd.read_csv(out / "breakout.csv")
     assert {"model", "horizon", "mean", "low", "high", "runs", "seeds"} <= set(df.columns)
     p = smoke_params(tmp_path)
