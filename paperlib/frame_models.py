@@ -110,7 +110,7 @@ class Decoder(nn.Module):
         # silent on every input, and then no gradient reaches any layer: the model froze at
         # "nothing moves" (tuning seeds, quick preset, step size 2e-3: on 2 of 3 seeds at most 0.5%
         # of that block's units were ever positive on 64 training windows, and the encoder's
-        # gradient norm was at most 3e-10 against 1e-5 on the seed that learned). Its linear skip path now
+        # gradient norm was at most 3e-10 against 1e-5 on the seed that learned). Its linear skip path
         # always passes gradient back; Oh et al.'s decoder likewise ends without a nonlinearity.
         last = cfg.blocks - 1
         self.blocks = nn.ModuleList(
