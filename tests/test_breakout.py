@@ -9,7 +9,6 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from conftest import run_notebook
 
 from paperlib import breakout as B
 from paperlib import breakout_experiment as V
@@ -346,8 +345,8 @@ def test_trained_check_and_summaries_are_per_seed():
 
 
 # ---------------------------------------------------------------------------------- notebook
-def test_notebook_smoke_run_writes_breakout_csv(tmp_path):
-    out = run_notebook("03_breakout", tmp_path)
+def test_notebook_smoke_run_writes_breakout_csv(smoke_reproduce, tmp_path):
+    out = smoke_reproduce / "smoke" / "03_breakout"
     df = pd.read_csv(out / "breakout.csv")
     assert {"model", "horizon", "mean", "low", "high", "runs", "seeds"} <= set(df.columns)
     p = smoke_params(tmp_path)

@@ -38,29 +38,12 @@ def test_cli_list_and_bad_only(capsys):
     assert "'--only'" in capsys.readouterr().err
 
 
-def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(tmp_path):
+def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(smoke_reproduce, tmp_path):
+    import shutil
+
     import pandas as pd
 
-    assert (
-        main(
-            [
-                "reproduce",
-                "--preset",
-                "smoke",
-                "--only",
-                "00_theory",
-                "03_breakout",
-                "04_report",
-                "--output-dir",
-                str(tmp_path),
-                "--quiet",
-                "--workers",
-                "2",
-            ]
-        )
-        == 0
-    )
-    base = tmp_path / "smoke"
+    base = smoke_reproduce / "smoke"
     out = base / "00_theory"
     assert (out / "00_theory.ipynb").exists()
     assert not list(out.glob(".*running*")) and list(out.glob("*.png")) and list(out.glob("*.csv"))
@@ -70,12 +53,14 @@ def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(tmp_path):
     assert claims.loc[claims.notebook == "00_theory", "holds"].all()
     assert set(claims.loc[claims.notebook.isin(["01_accuracy", "02_planning"]), "verdict"]) == {"missing"}
     assert "theory.gamma_n_fixed_point" in (base / "REPORT.md").read_text()
-    # A rerun of one notebook replaces its own timing and keeps the others'.
+    # A rerun of one notebook (on a copy of the results) replaces its own timing and keeps the others'.
+    shutil.copytree(base, tmp_path / "smoke")
     assert (
         main(["reproduce", "--preset", "smoke", "--only", "00_theory", "--output-dir", str(tmp_path), "--quiet"]) == 0
     )
-    again = pd.read_csv(base / "timings.csv")
-    assert len(again) == 3 and again.set_index("notebook").loc["00_theory", "workers"] == 1
+    again = pd.read_csv(tmp_path / "smoke" / "timings.csv").set_index("notebook")
+    assert len(again) == 3 and again.loc["00_theory", "workers"] == 1
+    assert again.loc["03_breakout", "seconds"] == times.set_index("notebook").loc["03_breakout", "seconds"]
 
 
 def test_cli_tuning_with_other_settings_never_overwrites_the_committed_sweep(tmp_path, monkeypatch, capsys):
