@@ -109,9 +109,10 @@ class Decoder(nn.Module):
         # The last block has no output ReLU. With one, its few channels (final_conv) could all go
         # silent on every input, and then no gradient reaches any layer: the model froze at
         # "nothing moves" (tuning seeds, quick preset, step size 2e-3: on 2 of 3 seeds at most 0.5%
-        # of that block's units were ever positive on 64 training windows, and the encoder's
-        # gradient norm was at most 3e-10 against 1e-5 on the seed that learned). Its linear skip path
-        # always passes gradient back; Oh et al.'s decoder likewise ends without a nonlinearity.
+        # of that block's units were ever positive on 64 training windows, and the gradient of the
+        # encoder's fully connected layer had a norm of at most 3e-10, against 1.5e-5 on the seed
+        # that learned). Its linear skip path always passes gradient back; Oh et al.'s decoder
+        # likewise ends without a nonlinearity.
         last = cfg.blocks - 1
         self.blocks = nn.ModuleList(
             UpBlock(cfg.unit, cfg.final_conv if i == last else cfg.unit, out_relu=i < last) for i in range(cfg.blocks)
