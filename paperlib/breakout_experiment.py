@@ -105,24 +105,14 @@ def _held_out_point(
     frames, actions, targets = (t.to(device) for t in data.batch(starts))
     truth = targets.float() / 255.0
     model.eval()
-    pred = predictions({kind: model}, _for_members(frames, model), _for_members(actions, model))
+    pred = predictions({kind: model}, frames, actions)
     model.train()
-    mse = {k: ((v - truth) ** 2).flatten(3).mean(-1) for k, v in pred.items()}  # (S, B, n)
+    mse = {k: ((v - truth) ** 2).flatten(-3).mean(-1) for k, v in pred.items()}  # (S, B, n); reference (B, n)
+    ref = mse[REFERENCE]
     return [
-        [
-            seed,
-            float(mse[kind][s, :, 0].mean()),
-            float(mse[kind][s].mean()),
-            float(mse[REFERENCE][s, :, 0].mean()),
-            float(mse[REFERENCE][s].mean()),
-        ]
+        [seed, float(mse[kind][s, :, 0].mean()), float(mse[kind][s].mean()), float(ref[:, 0].mean()), float(ref.mean())]
         for s, seed in enumerate(model.seeds)
     ]
-
-
-def _for_members(x: torch.Tensor, model: FrameEnsemble) -> torch.Tensor:
-    """The same inputs for every member of ``model``: a leading member dimension (a view, no copy)."""
-    return x.expand(len(model), *x.shape)
 
 
 def train(
@@ -280,13 +270,14 @@ def eval_starts(data: FrameDataset, count: int) -> torch.Tensor:
 def predictions(
     models: Mapping[str, FrameEnsemble], frames: torch.Tensor, actions: torch.Tensor
 ) -> dict[str, torch.Tensor]:
-    """Each model's predictions (S, B, n, C, H, W) in pixels for the executed action sequence, from
-    frames (S, B, k, C, H, W) and actions (S, B, n); the reference "copy last frame" likewise."""
-    out = {
-        kind: rollout(m, frames, actions) if m.cfg.horizons == 1 else predict_multi(m, frames, actions)
-        for kind, m in models.items()
-    }
-    out[REFERENCE] = (frames[..., -1:, :, :, :].float() / 255.0).expand(*actions.shape, *frames.shape[-3:])
+    """Each model's predictions (S, B, n, C, H, W) in pixels, one per seed, for the executed action
+    sequences of frames (B, k, C, H, W) and actions (B, n), which every seed gets; the reference "copy
+    last frame" does not depend on a seed: (B, n, C, H, W)."""
+    out = {}
+    for kind, m in models.items():
+        f, a = frames.expand(len(m), *frames.shape), actions.expand(len(m), *actions.shape)  # views, no copies
+        out[kind] = rollout(m, f, a) if m.cfg.horizons == 1 else predict_multi(m, f, a)
+    out[REFERENCE] = (frames[:, -1:].float() / 255.0).expand(-1, actions.shape[1], -1, -1, -1)
     return out
 
 
@@ -312,11 +303,8 @@ def evaluate(
     for chunk in tqdm.tqdm(starts.split(batch), desc="evaluating", unit="batch", disable=not progress):
         frames, actions, targets = (t.to(device) for t in data.batch(chunk))
         truth = (targets.float() / 255.0).cpu().numpy()
-        S = len(seeds)
-        pred = predictions(models, frames.expand(S, *frames.shape), actions.expand(S, *actions.shape))
-        pred[REFERENCE] = pred[REFERENCE][:1]
-        for kind, p_kind in pred.items():
-            p_np = p_kind.cpu().numpy()
+        for kind, p_kind in predictions(models, frames, actions).items():
+            p_np = p_kind.cpu().numpy() if kind != REFERENCE else p_kind[None].cpu().numpy()
             # float64, as the CSV that the report reads back holds: the notebook's claims and the report's
             # then start from the same numbers.
             mse = ((p_np - truth) ** 2).reshape(*p_np.shape[:3], -1).mean(-1, dtype=np.float64)  # (S, B, n)
@@ -485,8 +473,7 @@ def examples(
         )
     ]
     frames, actions, targets = (t.to(device) for t in data.batch(pick, horizon))
-    S = len(next(iter(models.values())))
-    preds = predictions(models, frames.expand(S, *frames.shape), actions.expand(S, *actions.shape))
+    preds = predictions(models, frames, actions)
     to_np = lambda x: x.cpu().numpy()  # noqa: E731
     return {
         "start": to_np(pick),
@@ -570,6 +557,18 @@ def record_config(p) -> RecordConfig:
 
 
 _A = ATARI_APPENDIX
+# What every preset shares; each preset below lists only what sets it apart.
+_SHARED = dict(
+    seed=0,
+    epsilon=0.05,
+    frame_skip=4,
+    sticky_prob=0.0,
+    history=4,
+    example_rows=2,
+    device="auto",
+    retrain=False,
+    rebuild_data=False,
+)
 SPEC = NotebookSpec(
     name="03_breakout",
     title="Atari Breakout: one-step vs multi-step frame prediction (paper Figs. 5-6)",
@@ -614,16 +613,12 @@ SPEC = NotebookSpec(
     ),
     presets={
         "smoke": dict(
-            seed=0,
+            _SHARED,
             episodes=2,
             test_episodes=1,
             max_episode_steps=120,
-            epsilon=0.05,
-            frame_skip=4,
-            sticky_prob=0.0,
             frame_size="32x32",
             grayscale=True,
-            history=4,
             max_horizon=4,
             target="delta",
             residual_blocks=3,
@@ -636,22 +631,14 @@ SPEC = NotebookSpec(
             seeds=2,
             eval_starts=24,
             random_episodes=2,
-            example_rows=2,
-            device="auto",
-            retrain=False,
-            rebuild_data=False,
         ),
         "quick": dict(
-            seed=0,
+            _SHARED,
             episodes=10,
             test_episodes=4,
             max_episode_steps=2000,
-            epsilon=0.05,
-            frame_skip=4,
-            sticky_prob=0.0,
             frame_size="64x64",
             grayscale=True,
-            history=4,
             max_horizon=10,
             target="delta",
             residual_blocks=3,
@@ -664,22 +651,14 @@ SPEC = NotebookSpec(
             seeds=3,
             eval_starts=400,
             random_episodes=10,
-            example_rows=2,
-            device="auto",
-            retrain=False,
-            rebuild_data=False,
         ),
         "paper": dict(
-            seed=0,
+            _SHARED,
             episodes=100,
             test_episodes=10,
             max_episode_steps=None,
-            epsilon=0.05,
-            frame_skip=4,
-            sticky_prob=0.0,
             frame_size="210x160",
             grayscale=False,
-            history=4,
             max_horizon=10,
             target="absolute",
             residual_blocks=_A.down_sampling_residual_blocks,
@@ -692,10 +671,6 @@ SPEC = NotebookSpec(
             seeds=3,
             eval_starts=5000,
             random_episodes=30,
-            example_rows=2,
-            device="auto",
-            retrain=False,
-            rebuild_data=False,
         ),
     },
 )
