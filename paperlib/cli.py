@@ -1,16 +1,18 @@
-"""Command line: `paperlib list`, `paperlib reproduce` (the notebooks in order under papermill), tuning sweeps."""
+"""Command line: `paperlib list`, `paperlib reproduce` (the notebooks in order under papermill), `paperlib sweep`
+(a preset as tasks on Dask), tuning sweeps."""
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import shutil
+import os
 import sys
 import time
 from pathlib import Path
 from typing import Sequence
 
-from .config import CONTROL_ENV_IDS, PRESETS, NotebookSpec, ParameterError, default_preset, output_root
+from . import sweep
+from .config import CONTROL_ENV_IDS, PRESETS, ParameterError, default_preset, output_root
+from .execution import notebook_specs, one_thread, run_notebook, specs_by_name
 from .planning import CRITICS
 from .planning_experiment import (
     REWARD_CHECK_LRS,
@@ -19,39 +21,7 @@ from .planning_experiment import (
     TUNING_HORIZON,
     TUNING_RUNS_PER_LR,
 )
-
-# Notebook order is the paper's order; each module holds its notebook's spec as SPEC.
-NOTEBOOK_MODULES: tuple[str, ...] = (
-    "paperlib.theory",
-    "paperlib.experiments",
-    "paperlib.planning_experiment",
-    "paperlib.breakout_experiment",
-    "paperlib.report",
-)
-
-
-def notebook_specs() -> list[NotebookSpec]:
-    specs = []
-    for name in NOTEBOOK_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as err:
-            if err.name == name:  # a notebook that has not landed yet
-                continue
-            raise
-        specs.append(module.SPEC)
-    return sorted(specs, key=lambda s: s.name)
-
-
-def _spec_by_name(names: Sequence[str] | None) -> list[NotebookSpec]:
-    specs = notebook_specs()
-    if not names:
-        return specs
-    known = {s.name: s for s in specs}
-    for n in names:
-        if n.removesuffix(".ipynb") not in known:
-            raise ParameterError(f"parameter '--only' = {n!r} is not allowed: expected one of {sorted(known)}")
-    return [known[n.removesuffix(".ipynb")] for n in names]
+from .sweep import DEFAULT_RETRIES, DEFAULT_RUNS_PER_TASK
 
 
 def cmd_list(_: argparse.Namespace) -> int:
@@ -68,36 +38,8 @@ def cmd_list(_: argparse.Namespace) -> int:
     return 0
 
 
-def run_notebook(spec: NotebookSpec, preset: str, parameters: dict, output_dir: Path, log_output: bool = True) -> Path:
-    """Execute one notebook with papermill; the executed copy lands atomically in output_dir."""
-    import papermill
-
-    output_dir.mkdir(parents=True, exist_ok=True)
-    final = output_dir / f"{spec.name}.ipynb"
-    partial = output_dir / f".{spec.name}.running.ipynb"
-    params = dict(parameters, preset=preset, output_dir=str(output_dir))
-    try:
-        papermill.execute_notebook(
-            str(spec.path),
-            str(partial),
-            parameters=params,
-            kernel_name="python3",
-            progress_bar=True,
-            log_output=log_output,
-            cwd=str(spec.path.parent),
-        )
-    except BaseException:
-        failed = output_dir / f"{spec.name}.failed.ipynb"
-        if partial.exists():
-            shutil.move(partial, failed)
-            print(f"paperlib: {spec.name} failed; partial notebook kept at {failed}", file=sys.stderr)
-        raise
-    partial.replace(final)
-    return final
-
-
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    specs = _spec_by_name(args.only)
+    specs = specs_by_name(args.only)
     root = Path(args.output_dir) if args.output_dir else output_root()
     jobs = []
     for spec in specs:
@@ -118,7 +60,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def _run_job(name: str, job: dict, preset: str, out: Path, log_output: bool) -> float:
     """One notebook run by name (a spec holds functions, which a worker process cannot be sent)."""
     t0 = time.perf_counter()
-    run_notebook(_spec_by_name([name])[0], preset, job, out, log_output=log_output)
+    run_notebook(specs_by_name([name])[0], preset, job, out, log_output=log_output)
     return time.perf_counter() - t0
 
 
@@ -140,7 +82,7 @@ def _run_jobs(jobs: list, preset: str, workers: int, log_output: bool, base: Pat
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_one_thread)
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=one_thread)
     try:
         futures = {
             pool.submit(_run_job, spec.name, job, preset, out, False): (spec.name, subdir)
@@ -170,13 +112,6 @@ def _longest_first(jobs: list, base: Path) -> list:
     return sorted(jobs, key=lambda j: (-known.get((j[0].name, j[2]), float("inf")), -order[j[0].name]))
 
 
-def _one_thread() -> None:
-    import os
-
-    os.environ["OMP_NUM_THREADS"] = "1"  # read by each notebook's kernel, a child of this worker
-    os.environ["MKL_NUM_THREADS"] = "1"
-
-
 def _record_timings(base: Path, times: list[tuple[str, str, float]], workers: int) -> None:
     """Merge these runs' wall times into ``base``/timings.csv (a rerun replaces its own rows)."""
     import pandas as pd
@@ -189,6 +124,39 @@ def _record_timings(base: Path, times: list[tuple[str, str, float]], workers: in
     old = timings(base)
     keep = ~old.set_index(["notebook", "job"]).index.isin(new.set_index(["notebook", "job"]).index)
     save_csv(pd.concat([old[keep], new], ignore_index=True).sort_values(["notebook", "job"]), base / "timings.csv")
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    root = Path(args.output_dir) if args.output_dir else output_root()
+    base = root / args.preset
+    tasks = sweep.build_tasks(args.preset, args.only, args.env_ids, args.runs_per_task)
+    if args.scheduler is not None and args.workers is not None:
+        raise ParameterError(
+            f"parameter '--workers' = {args.workers} is not allowed with '--scheduler': "
+            "the workers of that cluster run the tasks"
+        )
+    workers = args.workers or os.cpu_count() or 1
+    if args.dry_run:
+        print(sweep.dry_run_text(tasks, base, workers))
+        return 0
+    client, cluster = sweep.connect(args.scheduler, workers)
+    where = f"the scheduler at {args.scheduler}" if args.scheduler else f"a local cluster of {workers} workers"
+    print(f"paperlib: {len(tasks)} tasks on {where}; log: {sweep.sweep_dir(base) / 'sweep.log'}", flush=True)
+    try:
+        result = sweep.run_sweep(tasks, base, client, retries=args.retries, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print("paperlib: sweep interrupted; the same command resumes it", file=sys.stderr)
+        return 130
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    for error in result.failed.values():
+        print(f"paperlib: FAILED {error}", file=sys.stderr)
+    for name, why in result.skipped.items():
+        print(f"paperlib: skipped {name}: {why}", file=sys.stderr)
+    print(f"paperlib: {len(result.done)} of {len(tasks)} tasks done in {result.seconds:.0f} s under {base}")
+    return 0 if result.ok else 1
 
 
 def cmd_tune_critic(args: argparse.Namespace) -> int:
@@ -272,6 +240,44 @@ def build_parser() -> argparse.ArgumentParser:
         help="notebook runs at a time, each on one thread (default 1: in order, PyTorch's threads)",
     )
     p_rep.set_defaults(func=cmd_reproduce)
+    p_sw = sub.add_parser(
+        "sweep",
+        help="a preset cut into tasks (blocks of runs, one learner each) on Dask; resumable",
+        description="Run a preset as tasks on Dask: each block of runs of each learner is a papermill run "
+        "in its own folder under <output-dir>/<preset>/sweep/tasks/, merged into the notebooks' own tables "
+        "(the same numbers as one process). Run the same command again to resume.",
+    )
+    p_sw.add_argument("--preset", default=default_preset(), choices=PRESETS)
+    p_sw.add_argument("--only", nargs="+", metavar="NOTEBOOK", help="sweep only these notebooks (by name)")
+    p_sw.add_argument(
+        "--env-ids", nargs="+", metavar="ENV_ID", help=f"only these control domains, of {list(CONTROL_ENV_IDS)}"
+    )
+    p_sw.add_argument(
+        "--runs-per-task",
+        type=_positive,
+        default=DEFAULT_RUNS_PER_TASK,
+        help="runs in one block task (default %(default)s)",
+    )
+    p_sw.add_argument("--output-dir", help="root of the results (default: outputs/)")
+    p_sw.add_argument(
+        "--workers", type=_positive, help="workers of the local cluster, one thread each (default: the CPU count)"
+    )
+    p_sw.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786, instead of a local cluster",
+    )
+    p_sw.add_argument(
+        "--retries",
+        type=int,
+        default=DEFAULT_RETRIES,
+        help="attempts after the first of a failing task (default %(default)s)",
+    )
+    p_sw.add_argument(
+        "--dry-run", action="store_true", help="print the task table (parameters, status, estimated cost) and stop"
+    )
+    p_sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_sw.set_defaults(func=cmd_sweep)
     p_tune = sub.add_parser("tune-critic", help="sweep the appendix's critic step sizes on tuning seeds")
     p_tune.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)
     p_tune.add_argument(

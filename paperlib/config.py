@@ -244,6 +244,37 @@ COMMON_PARAMS: tuple[Param, ...] = (
 )
 
 
+# The parameters of a notebook whose runs `paperlib sweep` can split into blocks (01, 02).
+BLOCK_PARAMS: tuple[Param, ...] = (
+    Param(
+        "first_run",
+        "int",
+        "index of the first run: runs first_run … first_run + runs − 1, each its own seed",
+        minimum=0,
+    ),
+    Param("from_sweep", "bool", "read the raw tables `paperlib sweep` merged into output_dir instead of running"),
+)
+
+
+def run_blocks(runs: int, size: int) -> list[tuple[int, int]]:
+    """Runs 0 … runs − 1 cut into blocks of at most ``size``: (first run, count) of each."""
+    Param("runs_per_task", "int", "", minimum=1).check(size)
+    return [(first, min(size, runs - first)) for first in range(0, runs, size)]
+
+
+@dataclass(frozen=True)
+class Block:
+    """One task of `paperlib sweep`: a run of a notebook on part of a job (some of its runs, one learner).
+
+    ``parameters`` override the job's; ``tables`` maps each raw table the run writes to the job's table
+    it is merged into; ``work`` is its share of the job's computation (for the cost estimate).
+    """
+
+    parameters: Mapping[str, Any]
+    tables: Mapping[str, str]
+    work: float
+
+
 @dataclass(frozen=True)
 class NotebookSpec:
     """A notebook's parameters, its presets, and the jobs `paperlib reproduce` runs for it."""
@@ -254,6 +285,12 @@ class NotebookSpec:
     presets: Mapping[str, Mapping[str, Any]]  # preset -> {param: value}
     # Each job is a dict of explicit parameters plus "subdir" (may be ""); default: one job.
     jobs: Callable[[str], Sequence[Mapping[str, Any]]] = field(default=lambda preset: [{"subdir": ""}])
+    # How `paperlib sweep` splits a job (its resolved parameters, runs per task) into blocks; None: the
+    # job is one task. A notebook with blocks takes BLOCK_PARAMS.
+    blocks: Callable[["Params", int], Sequence[Block]] | None = None
+    # Raw table -> the function that puts its rows in the notebook's order: a merge of blocks applies
+    # it, and so does the one-process run, so that both write the same file.
+    table_order: Mapping[str, Callable[[Any], Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         names = {p.name for p in self.all_params}

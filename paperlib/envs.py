@@ -12,6 +12,18 @@ import torch
 from .config import CONTROL_ENV_IDS, Param
 
 
+def time_sum(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Σ_t of x where ``mask``, over the last (time) axis, added in time order.
+
+    Trailing zeros, the padding beyond a run's episode, leave such a sum unchanged, so a run's sum
+    does not depend on how long the longest episode of its population is: run r of a population
+    measures exactly what a solo run measures. ``Tensor.sum`` groups its terms by the axis' length
+    and can differ in the last bit.
+    """
+    masked = torch.where(mask, x, torch.zeros_like(x))
+    return masked.cumsum(-1)[..., -1] if masked.shape[-1] else masked.sum(-1)
+
+
 @dataclass
 class Episodes:
     """One episode per run, padded to the longest: run r's steps are ``[:lengths[r]]``.
@@ -42,7 +54,7 @@ class Episodes:
 
     def returns(self) -> torch.Tensor:
         """Undiscounted return of each run's episode, (R,)."""
-        return (self.rewards * self.step_mask()).sum(1)
+        return time_sum(self.rewards, self.step_mask())
 
 
 def check_env_id(env_id: str) -> str:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Sequence
 
 import pandas as pd
@@ -16,9 +17,22 @@ from tqdm import tqdm
 
 from .agent import MeanActorCritic, TargetFn
 from .buffers import PopulationBuffer
-from .config import APPENDIX, CONTROL_ENV_IDS, TARGETS, ControlHyperparams, NotebookSpec, Param, torch_threads
+from .config import (
+    APPENDIX,
+    BLOCK_PARAMS,
+    CONTROL_ENV_IDS,
+    TARGETS,
+    Block,
+    ControlHyperparams,
+    NotebookSpec,
+    Param,
+    Params,
+    run_blocks,
+    torch_threads,
+)
 from .envs import EnvPopulation, Episodes, check_env_id
 from .models import MultiStepModel, OneStepModel
+from .results import check_rows, ordered, read_meta
 from .rng import RunStreams, run_seeds
 from .rollout import HorizonErrors, prediction_errors
 
@@ -52,6 +66,7 @@ class AccuracyConfig:
     episodes: int = 100
     max_horizon: int = 20
     seed: int = 0
+    first_run: int = 0  # runs first_run … first_run + runs − 1 (a block of a sweep): run r has seed r's stream
     target: str = "delta"  # both models regress s_{t+l} − s_t ("delta") or s_{t+l} ("absolute")
     critic_lr: float | None = None  # None: CRITIC_LR[env_id]
     transition_lr: float | None = None  # None: the appendix value (tuned for the one-step model)
@@ -66,6 +81,7 @@ class AccuracyConfig:
         Param("episodes", "int", "", minimum=1).check(self.episodes)
         Param("max_horizon", "int", "", minimum=1).check(self.max_horizon)
         Param("seed", "int", "", minimum=0).check(self.seed)
+        Param("first_run", "int", "", minimum=0).check(self.first_run)
         Param("target", "str", "", TARGETS).check(self.target)
 
     @property
@@ -132,7 +148,9 @@ class AccuracyExperiment(PopulationExperiment):
         self.cfg = cfg
         hp = cfg.hp
         lr = critic_lr if critic_lr is not None else (cfg.critic_lr or CRITIC_LR[cfg.env_id])
-        super().__init__(cfg.env_id, seeds if seeds is not None else run_seeds(cfg.seed, cfg.runs), hp, lr)
+        super().__init__(
+            cfg.env_id, seeds if seeds is not None else run_seeds(cfg.seed, cfg.runs, cfg.first_run), hp, lr
+        )
         d, A = self.envs.obs_dim, self.envs.n_actions
         common = transition_kwargs(hp, self.envs, cfg.target, cfg.transition_lr)
         self.models = (
@@ -200,7 +218,7 @@ def _error_rows(cfg: AccuracyConfig, rec: EpisodeRecord) -> list[pd.DataFrame]:
             pd.DataFrame(
                 {
                     "env_id": cfg.env_id,
-                    "run": torch.arange(R).repeat_interleave(H).numpy(),
+                    "run": (cfg.first_run + torch.arange(R)).repeat_interleave(H).numpy(),
                     "episode": rec.episode,
                     "horizon": torch.arange(1, H + 1).repeat(R).numpy(),
                     "model": model,
@@ -239,7 +257,7 @@ def run_accuracy(
             pd.DataFrame(
                 {
                     "env_id": cfg.env_id,
-                    "run": range(ep.runs),
+                    "run": range(cfg.first_run, cfg.first_run + ep.runs),
                     "episode": rec.episode,
                     "return": ep.returns().double().numpy(),
                     "length": ep.lengths.numpy(),
@@ -253,8 +271,37 @@ def run_accuracy(
         if errors
         else pd.DataFrame(columns=["env_id", "run", "episode", "horizon", "model", "mse", "n_states"])
     )
-    err_df = err_df[err_df["n_states"] > 0].reset_index(drop=True)
-    return AccuracyResult(cfg, err_df, pd.concat(returns, ignore_index=True), time.perf_counter() - start)
+    err_df = error_order(err_df[err_df["n_states"] > 0])
+    return AccuracyResult(cfg, err_df, return_order(pd.concat(returns)), time.perf_counter() - start)
+
+
+MODELS = ("one_step", "multi_step")
+
+
+def error_order(errors: pd.DataFrame) -> pd.DataFrame:
+    """The rows of an errors table in the order ``run_accuracy`` measures them: by episode, model, run, horizon."""
+    return ordered(errors, ["episode", "model", "run", "horizon"], {"model": MODELS})
+
+
+def return_order(returns: pd.DataFrame) -> pd.DataFrame:
+    return ordered(returns, ["episode", "run"])
+
+
+def load_accuracy(cfg: AccuracyConfig, out: Path, suffix: str = "") -> AccuracyResult:
+    """The result of ``cfg`` from the raw tables `paperlib sweep` merged into ``out``
+    (accuracy<suffix>.csv, returns<suffix>.csv), checked to hold every run and episode of ``cfg``;
+    seconds: the blocks' total."""
+    paths = out / f"accuracy{suffix}.csv", out / f"returns{suffix}.csv"
+    err, returns = (pd.read_csv(path) for path in paths)
+    runs = range(cfg.first_run, cfg.first_run + cfg.runs)
+    check_rows(
+        returns,
+        ("env_id", "run", "episode"),
+        {(cfg.env_id, r, e) for r in runs for e in range(cfg.episodes)},
+        str(paths[1]),
+    )
+    check_rows(err, ("env_id", "run"), {(cfg.env_id, r) for r in runs}, str(paths[0]))  # short episodes lack some h
+    return AccuracyResult(cfg, err, returns, float(read_meta(paths[0]).get("seconds", float("nan"))))
 
 
 # Episodes per domain for `paperlib reproduce` (the notebook's own default is the preset's value).
@@ -286,6 +333,20 @@ def _accuracy_jobs(preset: str) -> list[dict]:
     return jobs
 
 
+def _accuracy_blocks(p: Params, runs_per_task: int) -> list[Block]:
+    """A job of 01 as sweep tasks: its runs in blocks, for its target and, if it compares targets,
+    the other one (merged into accuracy_<other>.csv, as the notebook names it, and returns_<other>.csv)."""
+    targets = [p.target] + [t for t in TARGETS if t != p.target and p.compare_targets]
+    blocks = []
+    for target in targets:
+        suffix = "" if target == p.target else f"_{target}"
+        tables = {"accuracy.csv": f"accuracy{suffix}.csv", "returns.csv": f"returns{suffix}.csv"}
+        for first, count in run_blocks(p.runs, runs_per_task):
+            params = dict(target=target, first_run=first, runs=count, compare_targets=False, adam_check_episodes=0)
+            blocks.append(Block(params, tables, work=count * p.episodes * p.max_horizon))
+    return blocks
+
+
 SPEC = NotebookSpec(
     name="01_accuracy",
     title="Accuracy of one-step vs multi-step models while MAC learns (paper Fig. 3)",
@@ -303,6 +364,7 @@ SPEC = NotebookSpec(
             "what per-network step counts changed (0: skip)",
             minimum=0,
         ),
+        *BLOCK_PARAMS,
     ),
     presets={
         "smoke": dict(
@@ -314,6 +376,8 @@ SPEC = NotebookSpec(
             target="delta",
             compare_targets=False,
             adam_check_episodes=2,
+            first_run=0,
+            from_sweep=False,
         ),
         "quick": dict(
             seed=0,
@@ -324,6 +388,8 @@ SPEC = NotebookSpec(
             target="delta",
             compare_targets=False,
             adam_check_episodes=0,
+            first_run=0,
+            from_sweep=False,
         ),
         "paper": dict(
             seed=0,
@@ -334,16 +400,26 @@ SPEC = NotebookSpec(
             target="delta",
             compare_targets=False,
             adam_check_episodes=0,
+            first_run=0,
+            from_sweep=False,
         ),
     },
     jobs=_accuracy_jobs,
+    blocks=_accuracy_blocks,
+    table_order={"accuracy.csv": error_order, "returns.csv": return_order},
 )
 
 
 def accuracy_config(p) -> AccuracyConfig:
     """The experiment a notebook's resolved parameters describe."""
     return AccuracyConfig(
-        env_id=p.env_id, runs=p.runs, episodes=p.episodes, max_horizon=p.max_horizon, seed=p.seed, target=p.target
+        env_id=p.env_id,
+        runs=p.runs,
+        episodes=p.episodes,
+        max_horizon=p.max_horizon,
+        seed=p.seed,
+        first_run=p.first_run,
+        target=p.target,
     )
 
 

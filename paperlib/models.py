@@ -13,7 +13,7 @@ import torch.nn.functional as F
 
 from .buffers import PopulationBuffer, Windows, encode_actions
 from .config import TARGETS, Param
-from .nets import StackedAdam, StackedMLP
+from .nets import StackedAdam, StackedMLP, lanewise
 from .rng import RunStreams
 
 
@@ -285,7 +285,7 @@ class TerminationModel:
 
     def predict(self, s_next: torch.Tensor) -> torch.Tensor:
         """s_next (R, B, d) -> calibrated probability that s_next is terminal (R, B)."""
-        return torch.sigmoid(self.logits(s_next) + self.prior_logit[:, None])
+        return lanewise(torch.sigmoid, self.logits(s_next) + self.prior_logit[:, None])
 
     def loss(self, w: Windows) -> torch.Tensor:
         """Mean cross-entropy over each group (terminal, not), summed over the groups a run has and over runs."""

@@ -3,11 +3,21 @@
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import torch
 
 from .rng import RunStreams
+
+
+def _as_batch(op: Callable[..., torch.Tensor], *stacks: torch.Tensor) -> torch.Tensor:
+    """``op`` on (G, ·, ·) stacks, a stack of one network computed as a batch of two (the second all
+    zeros): torch hands a batch of one to another BLAS routine (a matrix-vector product where a side
+    is 1), which rounds differently. So a network computes the same bits alone as among many, and a
+    solo run the same as run r of a population."""
+    if stacks[0].shape[0] != 1:
+        return op(*stacks)
+    return op(*(torch.cat([t, torch.zeros_like(t)]) for t in stacks))[:1]
 
 
 class _StackedForward(torch.autograd.Function):
@@ -27,7 +37,7 @@ class _StackedForward(torch.autograd.Function):
         inputs, h = [], x
         for i, (w, b) in enumerate(zip(weights, biases)):
             inputs.append(h)
-            h = torch.baddbmm(b, h, w)
+            h = _as_batch(torch.baddbmm, b, h, w)
             if i < n - 1:
                 h.relu_()
         ctx.save_for_backward(*inputs, *weights)
@@ -40,10 +50,10 @@ class _StackedForward(torch.autograd.Function):
         inputs, weights = saved[:n], saved[n:]
         grad_w, grad_b = [None] * n, [None] * n
         for i in reversed(range(n)):
-            grad_w[i] = torch.bmm(inputs[i].transpose(1, 2), g)
+            grad_w[i] = _as_batch(lambda x, g: torch.bmm(x.transpose(1, 2), g), inputs[i], g)
             grad_b[i] = g.sum(1, keepdim=True)
             if i > 0 or ctx.needs_input_grad[0]:
-                g = torch.bmm(g, weights[i].transpose(1, 2))
+                g = _as_batch(lambda g, w: torch.bmm(g, w.transpose(1, 2)), g, weights[i])
                 if i > 0:  # through the ReLU: zero where its output was zero (autograd's own kernel)
                     torch.ops.aten.threshold_backward.grad_input(g, inputs[i], 0, grad_input=g)
         return (g if ctx.needs_input_grad[0] else None, *grad_w, *grad_b)
@@ -143,9 +153,16 @@ class StackedAdam:
         self.rows = rows.pop() if rows else runs
         self.lr = lr_t.clone()
         self.runs, self.betas, self.eps, self.t = runs, betas, eps, 0
-        self.m = [torch.zeros_like(p) for p in self.params]
-        self.v = [torch.zeros_like(p) for p in self.params]
-        self._update = [torch.zeros_like(p) for p in self.params]
+        # State in flat buffers padded to a multiple of _LANES elements. The fused kernel computes a
+        # vector's worth of elements at a time and the remainder one by one, with different rounding
+        # (it fuses multiply-adds in the vector path only); each tensor is handed to it as its whole
+        # vectors plus its last partial vector padded, so every element takes the vector path and a
+        # row's update does not depend on how many rows there are: run r of a population computes
+        # exactly what a solo run computes, bit for bit.
+        self._m, self._v, self._update = ([_padded(p) for p in self.params] for _ in range(3))
+        self._tail_grad = [_padded(p)[: _LANES if p.numel() % _LANES else 0] for p in self.params]
+        self.m = [buf[: p.numel()].view_as(p) for buf, p in zip(self._m, self.params)]
+        self.v = [buf[: p.numel()].view_as(p) for buf, p in zip(self._v, self.params)]
         self._row_lr = self.lr.repeat_interleave(self.rows // runs)
         self.first_step = torch.zeros(self.rows, dtype=torch.int64)  # 0: the row has had no gradient yet
 
@@ -172,7 +189,7 @@ class StackedAdam:
         if with_grad < len(self.params):  # a row's one step count must describe every tensor of it
             raise ValueError("parameter 'params': some have a gradient and some have none; a step needs all or none")
         self.t += 1
-        grads = [p.grad.contiguous() for p in self.params]  # as laid out as the parameters
+        grads = [p.grad for p in self.params]
         waiting = self.first_step == 0
         if waiting.any():
             touched = torch.zeros(self.rows, dtype=torch.bool)
@@ -182,16 +199,19 @@ class StackedAdam:
         b1, b2 = self.betas
         t = self.row_steps().double()
         alpha = torch.where(t > 0, self._row_lr * (1 - b2**t).sqrt() / (1 - b1**t), 0.0).float()
-        updates = [u.zero_() for u in self._update]
+        for u in self._update:
+            u.zero_()
         # The kernel writes −m/(√v + ε) into the zeroed buffers: step size 1, and a step count so large
         # that its bias corrections are exactly 1.
+        parts = [self._parts(i, g) for i, g in enumerate(grads)]
+        lists = [[piece[k] for pieces in parts for piece in pieces] for k in range(4)]
         torch._fused_adam_(
-            updates,
-            grads,
-            self.m,
-            self.v,
+            lists[0],
+            lists[1],
+            lists[2],
+            lists[3],
             [],
-            [torch.tensor(_NO_BIAS_CORRECTION) for _ in updates],
+            [torch.tensor(_NO_BIAS_CORRECTION) for _ in lists[0]],
             lr=1.0,
             beta1=b1,
             beta2=b2,
@@ -200,8 +220,22 @@ class StackedAdam:
             amsgrad=False,
             maximize=False,
         )
-        for p, u in zip(self.params, updates):
-            p.detach().addcmul_(u, alpha.view(-1, *([1] * (p.dim() - 1))))
+        for p, u in zip(self.params, self._update):
+            p.detach().addcmul_(u[: p.numel()].view_as(p), alpha.view(-1, *([1] * (p.dim() - 1))))
+
+    def _parts(self, i: int, grad: torch.Tensor) -> list[tuple[torch.Tensor, ...]]:
+        """(update, grad, m, v) of parameter i as its whole _LANES-vectors and its padded last one."""
+        flat = grad.reshape(-1)  # as laid out as the parameter
+        n = flat.numel()
+        whole = n - n % _LANES
+        parts = []
+        if whole:
+            parts.append((self._update[i][:whole], flat[:whole], self._m[i][:whole], self._v[i][:whole]))
+        if whole < n:
+            tail = self._tail_grad[i]
+            tail[: n - whole].copy_(flat[whole:])
+            parts.append((self._update[i][whole:], tail, self._m[i][whole:], self._v[i][whole:]))
+        return parts
 
     def minimise(self, loss: torch.Tensor) -> None:
         self.zero_grad()
@@ -210,3 +244,18 @@ class StackedAdam:
 
 
 _NO_BIAS_CORRECTION = 1e12  # β^step underflows to 0 for β < 1
+_LANES = 64  # a multiple of the fused kernel's vector width (8 or 16 floats)
+
+
+def _padded(p: torch.Tensor) -> torch.Tensor:
+    return torch.zeros(-(-p.numel() // _LANES) * _LANES, dtype=p.dtype)
+
+
+def lanewise(fn: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+    """An elementwise ``fn`` (e.g. ``torch.sigmoid``) on x, each element computed as it would be in a
+    tensor of any other size: torch's kernels compute most elements a vector at a time and the last
+    few one by one, which rounds differently for some functions (sigmoid, log1p); on a copy padded to
+    a multiple of _LANES every element takes the vector path."""
+    flat = _padded(x)
+    flat[: x.numel()] = x.reshape(-1)
+    return fn(flat)[: x.numel()].view_as(x)

@@ -18,8 +18,20 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
-from .config import APPENDIX, CONTROL_ENV_IDS, ControlHyperparams, NotebookSpec, Param, Params, repo_root, torch_threads
-from .envs import Episodes, check_env_id
+from .config import (
+    APPENDIX,
+    BLOCK_PARAMS,
+    CONTROL_ENV_IDS,
+    Block,
+    ControlHyperparams,
+    NotebookSpec,
+    Param,
+    Params,
+    repo_root,
+    run_blocks,
+    torch_threads,
+)
+from .envs import Episodes, check_env_id, time_sum
 from .experiments import (
     CONTROL_THREADS,
     JOB_EPISODES,
@@ -30,6 +42,7 @@ from .experiments import (
 )
 from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel
 from .planning import BOOTSTRAPS, CRITICS, MODEL_CRITICS, critic_target
+from .results import check_rows, ordered
 from .rng import run_seeds
 from .rollout import prediction_errors
 
@@ -74,6 +87,7 @@ class PlanningConfig:
     rollouts: int = 1  # K of Algorithm 1
     bootstrap: str = "gamma_n"  # γⁿ (correct) or "paper" (γⁿ⁻¹ as printed)
     seed: int = 0
+    first_run: int = 0  # runs first_run … first_run + runs − 1 (a block of a sweep), each with its own seed
     critic_lr: float | None = None  # None: PLANNING_CRITIC_LR[env_id][critic]
     reward_lr: float | None = None  # None: the appendix value
     termination: TerminationHyperparams = field(default_factory=TerminationHyperparams)
@@ -86,6 +100,7 @@ class PlanningConfig:
         for name in ("runs", "episodes", "rollouts"):
             Param(name, "int", "", minimum=1).check(getattr(self, name))
         Param("seed", "int", "", minimum=0).check(self.seed)
+        Param("first_run", "int", "", minimum=0).check(self.first_run)
         object.__setattr__(self, "horizons", tuple(self.horizons))
         param = Param("horizons", "list[int]", "", minimum=0)
         param.check(list(self.horizons))
@@ -104,7 +119,7 @@ class PlanningConfig:
 
     def slot_seeds(self) -> list[int]:
         """Run r has the same seed at every horizon (and in every critic's population): paired runs."""
-        return run_seeds(self.seed, self.runs) * len(self.horizons)
+        return run_seeds(self.seed, self.runs, self.first_run) * len(self.horizons)
 
 
 class PlanningExperiment(PopulationExperiment):
@@ -167,18 +182,18 @@ class PlanningExperiment(PopulationExperiment):
         states = ep.obs[:, :-1]
         q = self.agent.q(states).gather(-1, ep.actions[..., None])[..., 0]
         out = {
-            "value_mean": (q * mask).sum(1) / T,
-            "return_mean": (discounted_returns(ep, self.agent.gamma) * mask).sum(1) / T,
+            "value_mean": time_sum(q, mask) / T,
+            "return_mean": time_sum(discounted_returns(ep, self.agent.gamma), mask) / T,
         }
         if not self.models:
             return out
         nxt = ep.obs[:, 1:]
         r_hat = self.models["reward"].predict(states, ep.actions, nxt)
-        out["reward_mse"] = (((r_hat - ep.rewards) ** 2) * mask).sum(1) / T
+        out["reward_mse"] = time_sum((r_hat - ep.rewards) ** 2, mask) / T
         p = self.models["termination"].predict(nxt)
         y = ep.terminal_step()
-        out["termination_brier"] = (((p - y.float()) ** 2) * mask).sum(1) / T
-        out["termination_p_mean"] = (p * mask).sum(1) / T
+        out["termination_brier"] = time_sum((p - y.float()) ** 2, mask) / T
+        out["termination_p_mean"] = time_sum(p, mask) / T
         out["termination_auroc"] = episode_auroc(p, y, mask)
         mse = prediction_errors(self.models["transition"], ep, max(self.cfg.horizons)).mse
         out["transition_mse"] = mse.gather(1, self.horizon[:, None] - 1)[:, 0]  # at each run's own n
@@ -223,7 +238,7 @@ def run_planning(
     """Run one population for ``cfg.episodes`` episodes; rows carry each slot's run and horizon."""
     exp = PlanningExperiment(cfg, seeds, critic_lr)
     slots = len(exp.seeds)
-    run, horizon = [j % cfg.runs for j in range(slots)], exp.horizon.numpy()
+    run, horizon = [cfg.first_run + j % cfg.runs for j in range(slots)], exp.horizon.numpy()
 
     def rows(episode: int, **columns: Any) -> pd.DataFrame:  # the tidy key columns first
         return pd.DataFrame(
@@ -265,6 +280,7 @@ def run_planning(
                     "env_id": cfg.env_id,
                     "critic": cfg.critic,
                     "horizons": " ".join(map(str, cfg.horizons)),
+                    "first_run": cfg.first_run,
                     "runs": cfg.runs,
                     "episodes": cfg.episodes,
                     "seconds": seconds,
@@ -300,8 +316,26 @@ def run_planning_grid(
         for c, hs in populations(critics, horizons)
     ]
     return PlanningResult(
-        *(pd.concat([getattr(p, f) for p in parts], ignore_index=True) for f in ("returns", "diagnostics", "seconds"))
+        *(planning_order(pd.concat([getattr(p, f) for p in parts])) for f in ("returns", "diagnostics")),
+        pd.concat([p.seconds for p in parts], ignore_index=True),
     )
+
+
+def planning_order(table: pd.DataFrame) -> pd.DataFrame:
+    """Rows of a returns or diagnostics table by critic (in CRITICS order), horizon, episode, run."""
+    return ordered(table, ["critic", "horizon", "episode", "run"], {"critic": CRITICS}) if len(table) else table
+
+
+def load_planning(p: Params, out: Path) -> PlanningResult:
+    """The result of a notebook run from the raw tables `paperlib sweep` merged into ``out``, checked
+    to hold every learner, run and episode that ``p`` asks for."""
+    returns, diagnostics, seconds = (pd.read_csv(out / f) for f in ("planning.csv", "diagnostics.csv", "timings.csv"))
+    learners = [(c, n) for c, hs in populations(p.critics, p.horizons) for n in hs]
+    runs = range(p.first_run, p.first_run + p.runs)
+    for table, name, episodes in ((returns, "planning.csv", 0), (diagnostics, "diagnostics.csv", 1)):
+        expected = {(c, n, r, e) for c, n in learners for r in runs for e in range(episodes, p.episodes)}
+        check_rows(table, ("critic", "horizon", "run", "episode"), expected, str(out / name))
+    return PlanningResult(returns, diagnostics, seconds)
 
 
 def tune_critic_lr(
@@ -383,6 +417,20 @@ def reward_lr_check(
     return pd.DataFrame(rows)
 
 
+def _planning_blocks(p: Params, runs_per_task: int) -> list[Block]:
+    """A job of 02 as sweep tasks: every learner (critic, horizon n) alone, its runs in blocks. Run r
+    keeps its seed in every block, so learners stay paired by seed."""
+    tables = {name: name for name in ("planning.csv", "diagnostics.csv", "timings.csv")}
+    blocks = []
+    for critic, horizons in populations(p.critics, p.horizons):
+        for n in horizons:
+            learner = {"critics": [critic], "horizons": [n] if n else list(p.horizons)}  # TD(0) ignores them
+            for first, count in run_blocks(p.runs, runs_per_task):
+                work = count * p.episodes * (1 + n if critic in MODEL_CRITICS else 1)
+                blocks.append(Block({**learner, "first_run": first, "runs": count}, tables, work))
+    return blocks
+
+
 class PlanningSpec(NotebookSpec):
     """NotebookSpec plus this notebook's cross-parameter checks (all before any work)."""
 
@@ -411,6 +459,7 @@ SPEC = PlanningSpec(
         Param("critics", "list[str]", "critic targets compared", choices=CRITICS),
         Param("rollouts", "int", "K, model rollouts averaged per target (Algorithm 1)", minimum=1),
         Param("bootstrap", "str", "gamma_n: γⁿ Q̂(sₙ,aₙ) (correct); paper: γⁿ⁻¹ as printed", BOOTSTRAPS),
+        *BLOCK_PARAMS,
     ),
     presets={
         "smoke": dict(
@@ -422,6 +471,8 @@ SPEC = PlanningSpec(
             critics=list(CRITICS),
             rollouts=1,
             bootstrap="gamma_n",
+            first_run=0,
+            from_sweep=False,
         ),
         "quick": dict(
             seed=0,
@@ -432,6 +483,8 @@ SPEC = PlanningSpec(
             critics=list(CRITICS),
             rollouts=1,
             bootstrap="gamma_n",
+            first_run=0,
+            from_sweep=False,
         ),
         "paper": dict(
             seed=0,
@@ -442,9 +495,13 @@ SPEC = PlanningSpec(
             critics=list(CRITICS),
             rollouts=1,
             bootstrap="gamma_n",
+            first_run=0,
+            from_sweep=False,
         ),
     },
     jobs=domain_jobs,
+    blocks=_planning_blocks,
+    table_order={"planning.csv": planning_order, "diagnostics.csv": planning_order},
 )
 
 
@@ -459,6 +516,7 @@ def planning_config(p: Params) -> dict[str, Any]:
         rollouts=p.rollouts,
         bootstrap=p.bootstrap,
         seed=p.seed,
+        first_run=p.first_run,
     )
 
 

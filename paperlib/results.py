@@ -9,7 +9,7 @@ import tempfile
 from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 from . import __version__
 
@@ -31,6 +31,16 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def ordered(df, by: Sequence[str], ranks: Mapping[str, Sequence[Any]] | None = None):
+    """Rows sorted by the columns ``by``; a column named in ``ranks`` sorts by its values' positions there."""
+    ranks = ranks or {}
+
+    def key(col):
+        return col.map({v: i for i, v in enumerate(ranks[col.name])}) if col.name in ranks else col
+
+    return df.sort_values(list(by), key=key, kind="stable").reset_index(drop=True)
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
@@ -61,6 +71,23 @@ def metadata(params: Mapping[str, Any] | None = None, **extra: Any) -> dict[str,
 def meta_path(path: str | os.PathLike) -> Path:
     path = Path(path)
     return path.with_name(path.name + ".meta.json")
+
+
+def read_meta(path: str | os.PathLike) -> dict[str, Any]:
+    """The metadata written beside ``path`` by ``save_csv`` (empty if there is none)."""
+    meta = meta_path(path)
+    return json.loads(meta.read_text()) if meta.exists() else {}
+
+
+def check_rows(table, columns: Sequence[str], expected: set[tuple], what: str = "the table") -> None:
+    """Raise ValueError unless the distinct values of ``columns`` in ``table`` are exactly ``expected``."""
+    have = set(table[list(columns)].itertuples(index=False, name=None))
+    if have != expected:
+        missing, extra = sorted(expected - have)[:3], sorted(have - expected)[:3]
+        raise ValueError(
+            f"{what} does not hold the rows expected: {len(expected - have)} {list(columns)} missing (e.g. {missing}),"
+            f" {len(have - expected)} unexpected (e.g. {extra}); was every block of the sweep merged?"
+        )
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> Path:

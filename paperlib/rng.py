@@ -122,6 +122,9 @@ class RunStreams:
         return RunStreams(self.seeds[list(runs)].tolist())
 
 
-def run_seeds(seed: int, runs: int) -> list[int]:
-    """Seeds of the runs of an experiment with base ``seed`` (disjoint across base seeds)."""
-    return [seed * 10_000 + r for r in range(runs)]
+def run_seeds(seed: int, runs: int, first: int = 0) -> list[int]:
+    """Seeds of runs ``first`` … ``first + runs − 1`` of an experiment with base ``seed`` (disjoint across
+    base seeds): run r has the same seed whichever block of runs it is computed in."""
+    if first + runs > 10_000:
+        raise ValueError(f"parameter 'runs' = {runs} from run {first} is not allowed: expected first + runs <= 10000")
+    return [seed * 10_000 + r for r in range(first, first + runs)]

@@ -11,7 +11,7 @@ from typing import Callable
 
 import torch
 
-from .envs import Episodes
+from .envs import Episodes, time_sum
 from .models import MultiStepModel, OneStepModel
 from .rng import RunStreams
 
@@ -57,7 +57,7 @@ def prediction_errors(model: OneStepModel | MultiStepModel, ep: Episodes, horizo
     valid = (t[None, None, :] + h[None, :, None]) <= ep.lengths[:, None, None]  # (R, H, T)
     sq = ((pred.double() - truth.double()) ** 2).mean(-1)
     count = valid.sum(-1)
-    total = torch.where(valid, sq, torch.zeros_like(sq)).sum(-1)
+    total = time_sum(sq, valid)
     mse = torch.where(count > 0, total / count.clamp(min=1), torch.full_like(total, float("nan")))
     return HorizonErrors(mse=mse, count=count)
 

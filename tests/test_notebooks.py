@@ -4,8 +4,9 @@ import nbformat
 import pytest
 
 from paperlib import nbclean
-from paperlib.cli import main, notebook_specs
+from paperlib.cli import main
 from paperlib.config import notebooks_dir
+from paperlib.execution import notebook_specs
 
 NOTEBOOKS = sorted(notebooks_dir().glob("*.ipynb"))
 

@@ -2,6 +2,7 @@
 
 from dataclasses import replace
 
+import pandas as pd
 import torch
 
 from paperlib.config import APPENDIX
@@ -35,9 +36,12 @@ def test_streams_are_per_run():
 
 
 def test_run_r_of_a_population_equals_a_solo_run():
+    # The appendix's 100 model updates per episode: rounding that depends on the population's size
+    # (a batch of one network, the last elements of a fused kernel) shows within them.
+    cfg = replace(CFG, hyperparams=None)
     seeds = [11, 22, 33]
-    pop = AccuracyExperiment(CFG, seeds=seeds)
-    solo = AccuracyExperiment(AccuracyConfig(**{**CFG.__dict__, "runs": 1}), seeds=[22])
+    pop = AccuracyExperiment(cfg, seeds=seeds)
+    solo = AccuracyExperiment(replace(cfg, runs=1), seeds=[22])
     for p, s in zip(_params(pop), _params(solo)):  # same initial weights
         torch.testing.assert_close(_slice(p, 1, 3), s, rtol=0, atol=0)
     for _ in range(2):  # first episode, first updates, second episode and its evaluation
@@ -46,10 +50,23 @@ def test_run_r_of_a_population_equals_a_solo_run():
         assert int(rp.episodes.lengths[1]) == T
         torch.testing.assert_close(rp.episodes.obs[1, : T + 1], rs.episodes.obs[0, : T + 1])
         assert torch.equal(rp.episodes.actions[1, :T], rs.episodes.actions[0, :T])
-        for name in rs.measured:
-            torch.testing.assert_close(rp.measured[name].mse[1], rs.measured[name].mse[0], rtol=1e-4, atol=1e-6)
+        for name in rs.measured:  # bit for bit: what lets a sweep split runs into blocks (paperlib.sweep)
+            assert torch.equal(rp.measured[name].mse[1], rs.measured[name].mse[0])
         for p, s in zip(_params(pop), _params(solo)):
-            torch.testing.assert_close(_slice(p, 1, 3), s, rtol=1e-4, atol=1e-6)
+            assert torch.equal(_slice(p, 1, 3), s)
+
+
+def test_a_planning_learner_alone_equals_its_slots_in_a_population():
+    """A block of a sweep runs one learner (critic, n) on some runs: its numbers are, bit for bit, those
+    of the same runs at the same n in a population of several horizons and more runs."""
+    from paperlib.planning_experiment import PlanningConfig, run_planning
+
+    common = dict(env_id="CartPole-v1", critic="one_step", episodes=3, rollouts=2)
+    pop = run_planning(PlanningConfig(horizons=(1, 2), runs=3, **common), progress=False)
+    alone = run_planning(PlanningConfig(horizons=(2,), runs=1, first_run=1, **common), progress=False)
+    for table in ("returns", "diagnostics"):
+        want = getattr(pop, table).query("horizon == 2 and run == 1").reset_index(drop=True)
+        pd.testing.assert_frame_equal(getattr(alone, table), want, check_exact=True)
 
 
 def test_changing_one_seed_changes_nothing_in_the_others():
@@ -91,3 +108,15 @@ def test_streams_are_the_documented_hash_chain():
     a = again.uniform("plan", 3, 4, shape=(5,))
     b = again.uniform("plan", 3, 5, shape=(5,))
     assert torch.equal(a, RunStreams(seeds).uniform("plan", 3, 4, shape=(5,))) and not torch.equal(a, b)
+
+
+def test_time_sums_do_not_depend_on_padding():
+    from paperlib.envs import time_sum
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(3, 37, generator=g)
+    mask = torch.arange(37)[None] < torch.tensor([[37], [20], [5]])
+    wider = torch.cat([x, torch.randn(3, 90, generator=g)], 1)  # a longer episode elsewhere pads further
+    wider_mask = torch.cat([mask, torch.zeros(3, 90, dtype=torch.bool)], 1)
+    assert torch.equal(time_sum(x, mask), time_sum(wider, wider_mask))
+    assert torch.allclose(time_sum(x, mask), (x * mask).sum(1))

@@ -1,0 +1,91 @@
+"""Running notebooks: the notebook specs in the paper's order, and one papermill run written atomically."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import shutil
+import sys
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from .config import NotebookSpec, ParameterError
+
+# Notebook order is the paper's order; each module holds its notebook's spec as SPEC.
+NOTEBOOK_MODULES: tuple[str, ...] = (
+    "paperlib.theory",
+    "paperlib.experiments",
+    "paperlib.planning_experiment",
+    "paperlib.breakout_experiment",
+    "paperlib.report",
+)
+
+
+def notebook_specs() -> list[NotebookSpec]:
+    specs = []
+    for name in NOTEBOOK_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as err:
+            if err.name == name:  # a notebook that has not landed yet
+                continue
+            raise
+        specs.append(module.SPEC)
+    return sorted(specs, key=lambda s: s.name)
+
+
+def specs_by_name(names: Sequence[str] | None, option: str = "--only") -> list[NotebookSpec]:
+    """The specs of the named notebooks (all if ``names`` is empty); an unknown name raises ParameterError."""
+    specs = notebook_specs()
+    if not names:
+        return specs
+    known = {s.name: s for s in specs}
+    for n in names:
+        if n.removesuffix(".ipynb") not in known:
+            raise ParameterError(f"parameter {option!r} = {n!r} is not allowed: expected one of {sorted(known)}")
+    return [known[n.removesuffix(".ipynb")] for n in names]
+
+
+def run_notebook(
+    spec: NotebookSpec,
+    preset: str,
+    parameters: Mapping[str, Any],
+    output_dir: Path,
+    log_output: bool = True,
+    progress_bar: bool = True,
+) -> Path:
+    """Execute one notebook with papermill; the executed copy lands atomically in output_dir.
+
+    On failure the executed part is kept as ``<name>.failed.ipynb`` there (papermill marks the cell
+    that raised) and the error is raised again.
+    """
+    import papermill
+
+    output_dir.mkdir(parents=True, exist_ok=True)
+    final = output_dir / f"{spec.name}.ipynb"
+    partial = output_dir / f".{spec.name}.running.ipynb"
+    params = dict(parameters, preset=preset, output_dir=str(output_dir))
+    try:
+        papermill.execute_notebook(
+            str(spec.path),
+            str(partial),
+            parameters=params,
+            kernel_name="python3",
+            progress_bar=progress_bar,
+            log_output=log_output,
+            cwd=str(spec.path.parent),
+        )
+    except BaseException:
+        failed = output_dir / f"{spec.name}.failed.ipynb"
+        if partial.exists():
+            shutil.move(partial, failed)
+            print(f"paperlib: {spec.name} failed; partial notebook kept at {failed}", file=sys.stderr)
+        raise
+    partial.replace(final)
+    return final
+
+
+def one_thread() -> None:
+    """Make the notebook kernels this process starts single-threaded (they read these at start)."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["MKL_NUM_THREADS"] = "1"

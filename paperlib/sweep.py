@@ -1,0 +1,534 @@
+"""`paperlib sweep`: a preset cut into notebook-run tasks, executed on Dask, merged into the notebooks' own tables.
+
+A *block* task runs a notebook on part of a job (a block of runs of one learner) into its own folder
+``<base>/sweep/tasks/<name>/``, named from a hash of everything that defines it; the folder appears,
+by one rename, only when the run has finished. A *merge* task concatenates its blocks' raw tables
+into the job's folder (``<base>/<notebook>/<job>/``, where `paperlib reproduce` writes) and runs the
+notebook there with ``from_sweep=True``, which reads them instead of running; a *whole* task runs a
+job that is not split. Run r of a population computes what a solo run with its seed computes
+(``rng.run_seeds``), so a merged table equals the one of a single process, value for value.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import shutil
+import signal
+import socket
+import time
+import uuid
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping, Sequence
+
+import pandas as pd
+
+from .config import CONTROL_ENV_IDS, NotebookSpec, Param, repo_root
+from .execution import one_thread, run_notebook, specs_by_name
+from .results import read_meta, save_csv, write_json
+
+KINDS = ("block", "merge", "whole")
+DEFAULT_RUNS_PER_TASK = 10
+DEFAULT_RETRIES = 2
+CONNECT_TIMEOUT_S = 10
+# Measured on the 2-core machine: a smoke-size notebook run takes 8-10 s, most of it the kernel's start
+# and imports; every task pays it. A merge task's notebook reads tables instead of running: ~20 s.
+TASK_OVERHEAD_S = 8.0
+MERGE_SECONDS = 20.0
+
+
+@dataclass(frozen=True)
+class Task:
+    """One notebook run of a sweep (see the module docstring for the kinds)."""
+
+    notebook: str
+    preset: str
+    job: str  # the job's subfolder ("" for a notebook of one job)
+    kind: str
+    parameters: Mapping[str, Any]  # papermill parameters besides preset and output_dir
+    tables: Mapping[str, str] = field(default_factory=dict)  # block: raw table -> the job's merged table
+    deps: tuple[str, ...] = ()  # names of the tasks whose results it reads
+    work: float = 1.0  # its share of the job's computation, for the cost estimate
+
+    @property
+    def name(self) -> str:
+        """``<notebook>.<job>.<what>.<hash>``: the hash covers every field, so different tasks never share it."""
+        payload = json.dumps(
+            {k: v for k, v in asdict(self).items() if k != "work"}, sort_keys=True, default=list
+        ).encode()
+        digest = hashlib.sha256(payload).hexdigest()[:12]
+        return ".".join(part for part in (self.notebook, self.job, self.label, digest) if part)
+
+    @property
+    def label(self) -> str:
+        p = self.parameters
+        if self.kind != "block":
+            return self.kind
+        what = []
+        if "critics" in p:
+            what.append(f"{p['critics'][0]}-n{p['horizons'][0] if p['critics'][0] != 'model_free' else 0}")
+        if "target" in p:
+            what.append(p["target"])
+        what.append(f"runs{p['first_run']}-{p['first_run'] + p['runs'] - 1}")
+        return "-".join(what)
+
+    def output_dir(self, base: Path) -> Path:
+        """Where the notebook of a merge or whole task writes: the job's folder, as `paperlib reproduce`."""
+        return base / self.notebook / self.job if self.job else base / self.notebook
+
+
+def build_tasks(
+    preset: str,
+    only: Sequence[str] | None = None,
+    env_ids: Sequence[str] | None = None,
+    runs_per_task: int = DEFAULT_RUNS_PER_TASK,
+) -> list[Task]:
+    """The task graph of a preset: for each job of each notebook (``NotebookSpec.jobs``), its blocks
+    and their merge, or the job whole; the report (04) last, after everything else of the sweep."""
+    Param("runs_per_task", "int", "", minimum=1).check(runs_per_task)
+    if env_ids:
+        param = Param("--env-ids", "list[str]", "", CONTROL_ENV_IDS)
+        param.check(list(env_ids))
+    tasks: list[Task] = []
+    finals: list[str] = []
+    report = None
+    for spec in specs_by_name(only):
+        for job in spec.jobs(preset):
+            job = dict(job)
+            subdir = job.pop("subdir", "")
+            if env_ids and job.get("env_id") not in env_ids and "env_id" in job:
+                continue
+            if spec.name == "04_report":
+                report = Task(spec.name, preset, subdir, "whole", job)
+                continue
+            final = _job_tasks(spec, preset, subdir, job, runs_per_task)
+            tasks += final
+            finals.append(final[-1].name)
+    if report is not None:
+        tasks.append(Task(report.notebook, preset, report.job, "whole", report.parameters, deps=tuple(finals)))
+    return tasks
+
+
+def _job_tasks(spec: NotebookSpec, preset: str, subdir: str, job: dict, runs_per_task: int) -> list[Task]:
+    if spec.blocks is None:
+        return [Task(spec.name, preset, subdir, "whole", job)]
+    resolved = spec.resolve({**job, "preset": preset, "output_dir": "unused"})
+    blocks = [
+        Task(spec.name, preset, subdir, "block", {**job, **b.parameters}, dict(b.tables), work=b.work)
+        for b in spec.blocks(resolved, runs_per_task)
+    ]
+    merge = Task(spec.name, preset, subdir, "merge", {**job, "from_sweep": True}, deps=tuple(t.name for t in blocks))
+    return [*blocks, merge]
+
+
+# --------------------------------------------------------------------------------------------
+# Where a sweep keeps its state: <base>/sweep/
+# --------------------------------------------------------------------------------------------
+def sweep_dir(base: Path) -> Path:
+    return Path(base) / "sweep"
+
+
+def task_dir(base: Path, name: str) -> Path:
+    """A finished task's folder; it exists only once the task has finished (it is renamed into place)."""
+    return sweep_dir(base) / "tasks" / name
+
+
+def is_done(base: Path, task: Task) -> bool:
+    return (task_dir(base, task.name) / "task.json").exists()
+
+
+def clear_partials(base: Path) -> int:
+    """Remove what interrupted tasks left (``tasks/.<name>.<id>.partial``); returns how many."""
+    partials = list((sweep_dir(base) / "tasks").glob(".*.partial"))
+    for p in partials:
+        shutil.rmtree(p, ignore_errors=True)
+    return len(partials)
+
+
+# --------------------------------------------------------------------------------------------
+# One task, on a worker
+# --------------------------------------------------------------------------------------------
+class TaskFailed(RuntimeError):
+    """A task's notebook raised; the message names the task, the error and its error notebook."""
+
+
+def execute_task(task: Task, base: str) -> dict[str, Any]:
+    """Run one task (on a Dask worker, or anywhere); returns its record. Single-threaded kernels."""
+    one_thread()
+    base_path = Path(base)
+    spec = specs_by_name([task.notebook])[0]
+    partial = sweep_dir(base_path) / "tasks" / f".{task.name}.{uuid.uuid4().hex[:8]}.partial"
+    partial.mkdir(parents=True)
+    start = time.perf_counter()
+    out = partial if task.kind == "block" else task.output_dir(base_path)
+    try:
+        if task.kind == "merge":
+            merge_tables(spec, task, base_path)
+        run_notebook(spec, task.preset, task.parameters, out, log_output=False, progress_bar=False)
+    except BaseException as err:
+        raise TaskFailed(_failure(task, base_path, out, partial, err)) from None
+    record = {
+        "name": task.name,
+        "seconds": round(time.perf_counter() - start, 2),
+        "host": socket.gethostname(),
+        "finished_utc": pd.Timestamp.now("UTC").isoformat(timespec="seconds"),
+        "task": asdict(task),
+    }
+    if task.kind != "block":
+        shutil.copy2(out / f"{task.notebook}.ipynb", partial / f"{task.notebook}.ipynb")
+    write_json(partial / "task.json", record)
+    final = task_dir(base_path, task.name)
+    try:
+        partial.rename(final)  # atomic: the task is done exactly when its folder exists
+    except OSError:
+        if not is_done(base_path, task):  # else another attempt of the same task finished first
+            raise
+        shutil.rmtree(partial, ignore_errors=True)
+    return record
+
+
+def _failure(task: Task, base: Path, out: Path, partial: Path, err: BaseException) -> str:
+    """Keep a failed attempt's error notebook under sweep/failed/ and say what went wrong."""
+    failed = sweep_dir(base) / "failed" / f"{task.name}.{time.strftime('%Y%m%d-%H%M%S')}.{uuid.uuid4().hex[:4]}"
+    failed.mkdir(parents=True)
+    notebook = out / f"{task.notebook}.failed.ipynb"
+    if notebook.exists():
+        shutil.move(notebook, failed / notebook.name)
+    shutil.rmtree(partial, ignore_errors=True)
+    what = getattr(err, "ename", type(err).__name__), getattr(err, "evalue", str(err))
+    kept = failed / notebook.name if (failed / notebook.name).exists() else failed
+    return f"{task.name}: {what[0]}: {str(what[1]).strip()[:300]} (error notebook: {kept})"
+
+
+def merge_tables(spec: NotebookSpec, task: Task, base: Path) -> list[Path]:
+    """Concatenate the raw tables of a merge task's blocks into the job's folder, each table's rows in
+    the notebook's own order (``NotebookSpec.table_order``), atomically."""
+    parts: dict[str, list[tuple[str, Path]]] = {}
+    for dep in task.deps:
+        block = json.loads((task_dir(base, dep) / "task.json").read_text())["task"]
+        for written, merged in block["tables"].items():
+            parts.setdefault(merged, []).append((written, task_dir(base, dep) / written))
+    out, paths = task.output_dir(base), []
+    for merged, files in parts.items():
+        table = pd.concat([read_table(path) for _, path in files], ignore_index=True)
+        order = spec.table_order.get(files[0][0])
+        seconds = sum(float(read_meta(path).get("seconds", 0.0)) for _, path in files)
+        extra = {"seconds": seconds} if any("seconds" in read_meta(path) for _, path in files) else {}
+        params = dict(task.parameters, preset=task.preset)
+        paths.append(save_csv(order(table) if order else table, out / merged, params, blocks=list(task.deps), **extra))
+    return paths
+
+
+def read_table(path: Path) -> pd.DataFrame:
+    """A raw table as written, floats exactly (pandas' default parser can be off in the last bit)."""
+    return pd.read_csv(path, float_precision="round_trip")
+
+
+# --------------------------------------------------------------------------------------------
+# The cost estimate (for --dry-run and the progress bar's order)
+# --------------------------------------------------------------------------------------------
+def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
+    """Seconds each task should take on one core: its own time if an earlier sweep finished it; else
+    its job's time recorded by `paperlib reproduce` in ``base``/timings.csv, or at the quick preset
+    (the committed outputs/quick/timings.csv) scaled by the work (runs × episodes × horizons) of the
+    task against that job's; a merge task: MERGE_SECONDS. NaN where nothing is known."""
+    from .report import timings
+
+    recorded = {}
+    for source in (repo_root() / "outputs" / "quick", Path(base)):  # this preset's own times win
+        preset = source.name
+        for row in timings(source).itertuples():
+            recorded[(row.notebook, "" if pd.isna(row.job) else str(row.job))] = (preset, float(row.seconds))
+    work_of: dict[tuple[str, str, str], float] = {}
+    out = []
+    for task in tasks:
+        done = task_dir(base, task.name) / "task.json"
+        if done.exists():
+            out.append(float(json.loads(done.read_text())["seconds"]))
+        elif task.kind == "merge":
+            out.append(MERGE_SECONDS)
+        elif (task.notebook, task.job) not in recorded:
+            out.append(float("nan"))
+        else:
+            preset, seconds = recorded[(task.notebook, task.job)]
+            if task.kind == "whole":
+                out.append(seconds if preset == task.preset else float("nan"))
+                continue
+            key = (task.notebook, task.job, preset)
+            if key not in work_of:
+                work_of[key] = sum(t.work for t in _job_blocks(task, preset))
+            out.append(TASK_OVERHEAD_S + seconds * task.work / work_of[key])
+    return pd.Series(out, index=[t.name for t in tasks], dtype=float)
+
+
+def _job_blocks(task: Task, preset: str) -> list[Task]:
+    jobs = build_tasks(preset, [task.notebook])
+    return [t for t in jobs if t.job == task.job and t.kind == "block"]
+
+
+def task_table(tasks: Sequence[Task], base: Path) -> pd.DataFrame:
+    """The tasks as a table: name, notebook, job, kind, the block's runs, status, estimated seconds."""
+    est = estimate_seconds(tasks, base)
+    rows = []
+    for t in tasks:
+        p = t.parameters
+        rows.append(
+            {
+                "name": t.name,
+                "notebook": t.notebook,
+                "job": t.job,
+                "kind": t.kind,
+                "first_run": p.get("first_run", ""),
+                "runs": p.get("runs", ""),
+                "parameters": " ".join(f"{k}={_short(v)}" for k, v in sorted(p.items())),
+                "deps": len(t.deps),
+                "status": "done" if is_done(base, t) else "to do",
+                "est_s": round(est[t.name], 1),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _short(value: Any) -> str:
+    return ",".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+
+
+def dry_run_text(tasks: Sequence[Task], base: Path, workers: int) -> str:
+    table = task_table(tasks, base)
+    todo = table[table["status"] != "done"]
+    known = todo["est_s"].dropna()
+    lines = [
+        table.drop(columns=["name"]).to_string(index=False),
+        "",
+        f"{len(table)} tasks ({len(todo)} to do) under {sweep_dir(base)}",
+        f"estimated: {known.sum() / 3600:.2f} core-hours for the {len(known)} tasks with an estimate"
+        + (f", about {known.sum() / 3600 / workers:.2f} h on {workers} workers" if len(known) else "")
+        + (f"; no estimate for {len(todo) - len(known)}" if len(known) < len(todo) else ""),
+    ]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# The sweep: tasks onto a Dask cluster, in dependency order, with retries, a progress bar and a log
+# --------------------------------------------------------------------------------------------
+@dataclass
+class SweepResult:
+    done: list[str]  # finished now or before
+    failed: dict[str, str]  # name -> the last attempt's error (with its error notebook)
+    skipped: dict[str, str]  # name -> why (a task it reads failed)
+    seconds: float
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed and not self.skipped
+
+
+def connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
+    """A Dask client: of the cluster at ``scheduler``, else of a new LocalCluster of ``workers``
+    single-threaded worker processes. A scheduler that does not answer raises ParameterError fast."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is None:
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+        return Client(cluster), cluster
+    from distributed.comm import parse_address
+
+    param = Param("--scheduler", "str", "")
+    try:
+        parse_address(scheduler)
+    except ValueError as err:
+        raise param.fail(scheduler, f"not a Dask address ({err}); e.g. tcp://10.0.0.5:8786") from None
+    try:
+        return Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s"), None
+    except (OSError, TimeoutError) as err:
+        raise param.fail(
+            scheduler,
+            f"no Dask scheduler answered there within {CONNECT_TIMEOUT_S} s ({type(err).__name__}); "
+            "expected the address of a running scheduler (start one with `dask scheduler`)",
+        ) from None
+
+
+def run_sweep(
+    tasks: Sequence[Task],
+    base: Path,
+    client: Any,
+    retries: int = DEFAULT_RETRIES,
+    progress: bool = True,
+    execute: Callable[[Task, str], dict] = execute_task,
+) -> SweepResult:
+    """Run every task not already done, each once its dependencies are, longest (by estimate) first.
+
+    A failed task (its notebook raised, or its worker was lost) is tried again up to ``retries``
+    times, then reported with its error notebook; the tasks that read it are skipped, the others go
+    on. Progress goes to a bar and to ``<base>/sweep/sweep.log``; the task table with each task's
+    status and seconds to ``<base>/sweep/tasks.csv``, rewritten as tasks finish.
+    """
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    Param("retries", "int", "", minimum=0).check(retries)
+    base = Path(base)
+    start = time.perf_counter()
+    log = _logger(base)
+    by_name = {t.name: t for t in tasks}
+    est = estimate_seconds(tasks, base).fillna(0.0)
+    cleared = clear_partials(base)
+    done = {t.name for t in tasks if is_done(base, t)}
+    failed: dict[str, str] = {}
+    skipped: dict[str, str] = {}
+    attempts: dict[str, int] = {}
+    seconds: dict[str, float] = {}
+    log.info(
+        "sweep of %d tasks (%d done before, %d interrupted attempts cleared) on %s",
+        len(tasks),
+        len(done),
+        cleared,
+        client.scheduler.address if client.scheduler else "?",
+    )
+    futures = as_completed()
+    running: dict[Any, str] = {}
+
+    def ready() -> list[Task]:
+        waiting = set(by_name) - done - set(failed) - set(skipped) - set(running.values())
+        return [by_name[n] for n in waiting if all(d in done for d in by_name[n].deps)]
+
+    def submit(task: Task) -> None:
+        attempts[task.name] = attempts.get(task.name, 0) + 1
+        future = client.submit(
+            execute, task, str(base), key=f"{task.name}-{attempts[task.name]}", pure=False, priority=int(est[task.name])
+        )
+        running[future] = task.name
+        futures.add(future)
+
+    def skip_readers(name: str) -> None:
+        for t in tasks:
+            if name in t.deps and t.name not in skipped:
+                skipped[t.name] = f"{name} failed"
+                log.info("skipped %s: %s failed", t.name, name)
+                skip_readers(t.name)
+
+    bar = tqdm(total=len(tasks), initial=len(done), desc="sweep", unit="task", disable=not progress, dynamic_ncols=True)
+    _write_status(base, tasks, done, failed, skipped, seconds, attempts)
+    with _interrupts_as_keyboard_interrupt():
+        try:
+            for task in sorted(ready(), key=lambda t: -est[t.name]):
+                submit(task)
+            while running:
+                batch = futures.next_batch(block=False)
+                if not batch:
+                    bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=True)
+                    time.sleep(0.5)
+                    continue
+                for future in batch:
+                    name = running.pop(future)
+                    if future.status == "finished":
+                        record = future.result()
+                        done.add(name)
+                        seconds[name] = record["seconds"]
+                        log.info("done %s in %.1f s on %s", name, record["seconds"], record["host"])
+                    else:
+                        error = _describe(future.exception())
+                        log.info("attempt %d of %s failed: %s", attempts[name], name, error)
+                        if attempts[name] <= retries:
+                            submit(by_name[name])
+                            continue
+                        failed[name] = error
+                        skip_readers(name)
+                    for task in sorted(ready(), key=lambda t: -est[t.name]):
+                        submit(task)
+                    _write_status(base, tasks, done, failed, skipped, seconds, attempts)
+                bar.n = len(done) + len(failed) + len(skipped)
+                bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=True)
+        except KeyboardInterrupt:
+            log.info("interrupted with %d tasks running; finished tasks are kept, a rerun resumes", len(running))
+            for future in running:
+                future.cancel()
+            raise
+        finally:
+            bar.close()
+            _write_status(base, tasks, done, failed, skipped, seconds, attempts)
+    result = SweepResult(sorted(done), failed, skipped, time.perf_counter() - start)
+    log.info(
+        "sweep finished in %.0f s: %d done, %d failed, %d skipped",
+        result.seconds,
+        len(done),
+        len(failed),
+        len(skipped),
+    )
+    for error in failed.values():
+        log.info("FAILED %s", error)
+    return result
+
+
+def _counts(tasks, done, failed, skipped, client, running) -> dict[str, int]:
+    try:
+        processing = {k for keys in client.processing().values() for k in keys}
+    except Exception:  # the scheduler is busy or gone: show what is known without it
+        processing = set()
+    now = sum(1 for f in running if f.key in processing)
+    return {
+        "done": len(done),
+        "running": now,
+        "failed": len(failed),
+        "left": len(tasks) - len(done) - len(failed) - len(skipped),
+    }
+
+
+def _describe(err: BaseException | None) -> str:
+    if isinstance(err, TaskFailed):
+        return str(err)
+    return f"{type(err).__name__}: {err}"  # e.g. KilledWorker: the worker running it was lost
+
+
+def _write_status(base, tasks, done, failed, skipped, seconds, attempts) -> None:
+    table = task_table(tasks, base).drop(columns=["status"])
+    table["status"] = [
+        "done" if t.name in done else "failed" if t.name in failed else "skipped" if t.name in skipped else "to do"
+        for t in tasks
+    ]
+    table["seconds"] = [seconds.get(t.name, float("nan")) for t in tasks]
+    table["attempts"] = [attempts.get(t.name, 0) for t in tasks]
+    save_csv(table, sweep_dir(base) / "tasks.csv")
+
+
+def _logger(base: Path) -> logging.Logger:
+    path = sweep_dir(base) / "sweep.log"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    log = logging.getLogger(f"paperlib.sweep.{path}")
+    log.setLevel(logging.INFO)
+    log.propagate = False
+    if not log.handlers:
+        handler = logging.FileHandler(path)
+        handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%Y-%m-%d %H:%M:%S"))
+        log.addHandler(handler)
+    return log
+
+
+class _Terminate(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C: the sweep stops its tasks and closes its cluster."""
+
+
+@contextmanager
+def _interrupts_as_keyboard_interrupt() -> Iterator[None]:
+    try:
+        previous = signal.signal(signal.SIGTERM, _raise_terminate)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _raise_terminate(signum, frame) -> None:
+    raise _Terminate()
