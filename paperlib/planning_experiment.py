@@ -418,16 +418,16 @@ def reward_lr_check(
 
 
 def _planning_blocks(p: Params, runs_per_task: int) -> list[Block]:
-    """A job of 02 as sweep tasks: every learner (critic, horizon n) alone, its runs in blocks. Run r
+    """A job of 02 as sweep tasks: each population of ``populations`` (a critic over the horizons it
+    shares one population for, or the multi-step model at one n) alone, its runs in blocks. Run r
     keeps its seed in every block, so learners stay paired by seed."""
     tables = {name: name for name in ("planning.csv", "diagnostics.csv", "timings.csv")}
     blocks = []
     for critic, horizons in populations(p.critics, p.horizons):
-        for n in horizons:
-            learner = {"critics": [critic], "horizons": [n] if n else list(p.horizons)}  # TD(0) ignores them
-            for first, count in run_blocks(p.runs, runs_per_task):
-                work = count * p.episodes * (1 + n if critic in MODEL_CRITICS else 1)
-                blocks.append(Block({**learner, "first_run": first, "runs": count}, tables, work))
+        learner = {"critics": [critic], "horizons": list(horizons) if critic != "model_free" else list(p.horizons)}
+        cost = sum(1 + n if critic in MODEL_CRITICS else 1 for n in horizons)  # rollouts grow with n
+        for first, count in run_blocks(p.runs, runs_per_task):
+            blocks.append(Block({**learner, "first_run": first, "runs": count}, tables, count * p.episodes * cost))
     return blocks
 
 

@@ -33,7 +33,7 @@ from .results import read_meta, save_csv, write_json
 KINDS = ("block", "merge", "whole")
 DEFAULT_RUNS_PER_TASK = 10
 DEFAULT_RETRIES = 2
-CONNECT_TIMEOUT_S = 10
+CONNECT_TIMEOUT_S = 5
 # Measured on the 2-core machine: a smoke-size notebook run takes 8-10 s, most of it the kernel's start
 # and imports; every task pays it. A merge task's notebook reads tables instead of running: ~20 s.
 TASK_OVERHEAD_S = 8.0
@@ -69,7 +69,8 @@ class Task:
             return self.kind
         what = []
         if "critics" in p:
-            what.append(f"{p['critics'][0]}-n{p['horizons'][0] if p['critics'][0] != 'model_free' else 0}")
+            critic = p["critics"][0]
+            what.append(critic if critic == "model_free" else f"{critic}-n{'_'.join(map(str, p['horizons']))}")
         if "target" in p:
             what.append(p["target"])
         what.append(f"runs{p['first_run']}-{p['first_run'] + p['runs'] - 1}")
@@ -223,8 +224,8 @@ def merge_tables(spec: NotebookSpec, task: Task, base: Path) -> list[Path]:
 
 
 def read_table(path: Path) -> pd.DataFrame:
-    """A raw table as written, floats exactly (pandas' default parser can be off in the last bit)."""
-    return pd.read_csv(path, float_precision="round_trip")
+    """A raw table as written: pandas >= 3 reads back exactly the floats ``to_csv`` wrote."""
+    return pd.read_csv(path)
 
 
 # --------------------------------------------------------------------------------------------
@@ -336,7 +337,7 @@ def connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=None,
+            dashboard_address=":0",  # any free port: two sweeps on one machine do not collide
             silence_logs=logging.ERROR,
         )
         return Client(cluster), cluster

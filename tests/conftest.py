@@ -1,4 +1,5 @@
-"""Shared fixtures: results of every test go to a temporary output root; one smoke `reproduce` for several tests."""
+"""Shared fixtures: results of every test go to a temporary output root; notebook runs and sweeps that several
+tests read are made once per session."""
 
 import pytest
 
@@ -45,3 +46,44 @@ def smoke_reproduce(tmp_path_factory):
         args = ["reproduce", "--preset", "smoke", "--only", *REPRODUCED, "--output-dir", str(root), "--quiet"]
         assert main([*args, "--workers", "2"]) == 0
     return root
+
+
+@pytest.fixture(scope="session")
+def accuracy_run(tmp_path_factory):
+    """01_accuracy at the smoke preset in one process, as its Cart Pole job runs (both targets)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MPLBACKEND", "Agg")
+        return run_notebook("01_accuracy", tmp_path_factory.mktemp("accuracy"), compare_targets=True)
+
+
+@pytest.fixture(scope="session")
+def planning_run(tmp_path_factory):
+    """02_planning at the smoke preset in one process."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MPLBACKEND", "Agg")
+        return run_notebook("02_planning", tmp_path_factory.mktemp("planning"))
+
+
+@pytest.fixture(scope="session")
+def dask_client():
+    """A LocalCluster of 2 single-threaded workers, as `paperlib sweep` starts by default on 2 cores."""
+    from paperlib.sweep import connect
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MPLBACKEND", "Agg")  # the workers' notebook kernels inherit it
+        client, cluster = connect(None, workers=2)
+    yield client
+    client.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="session")
+def smoke_sweep(tmp_path_factory, dask_client):
+    """A sweep of the smoke Cart Pole jobs of 01 (blocks of 1 run, both targets) and 02 (each learner
+    alone, 2 runs): ``(base, tasks, result)``, results under ``base`` = ``<root>/smoke``."""
+    from paperlib.sweep import build_tasks, run_sweep
+
+    base = tmp_path_factory.mktemp("sweep") / "smoke"
+    tasks = build_tasks("smoke", ["01_accuracy"], ["CartPole-v1"], runs_per_task=1)
+    tasks += build_tasks("smoke", ["02_planning"], ["CartPole-v1"], runs_per_task=2)
+    return base, tasks, run_sweep(tasks, base, dask_client, progress=False)

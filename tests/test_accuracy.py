@@ -65,8 +65,8 @@ def test_notebook_fails_fast_on_a_bad_parameter(tmp_path):
     assert not (tmp_path / "01_accuracy" / "accuracy.csv").exists()
 
 
-def test_notebook_writes_accuracy_csv(tmp_path):
-    out = run_notebook("01_accuracy", tmp_path)
+def test_notebook_writes_accuracy_csv(accuracy_run):
+    out = accuracy_run
     df = pd.read_csv(out / "accuracy.csv")
     smoke = SPEC.presets["smoke"]
     assert list(df.columns[:6]) == ["env_id", "run", "episode", "horizon", "model", "mse"]
@@ -81,3 +81,5 @@ def test_notebook_writes_accuracy_csv(tmp_path):
     auc_runs = pd.read_csv(out / "auc_runs.csv")
     assert set(auc_runs["scope"]) == {"all episodes", "second half"}
     assert len(auc_runs) == 2 * df[["model", "horizon", "run"]].drop_duplicates().shape[0]
+    other = pd.read_csv(out / "accuracy_absolute.csv")  # compare_targets: the other target, same runs
+    assert set(other["run"]) == set(df["run"]) and (out / "targets.png").exists()

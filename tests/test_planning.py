@@ -352,8 +352,8 @@ def test_notebook_fails_fast_on_a_bad_parameter(tmp_path):
     assert not (tmp_path / "02_planning" / "planning.csv").exists()
 
 
-def test_notebook_writes_planning_csv(tmp_path):
-    out = run_notebook("02_planning", tmp_path)
+def test_notebook_writes_planning_csv(planning_run):
+    out = planning_run
     df = pd.read_csv(out / "planning.csv")
     smoke = SPEC.presets["smoke"]
     assert list(df.columns[:6]) == ["env_id", "run", "episode", "horizon", "critic", "return"]

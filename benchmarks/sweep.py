@@ -1,0 +1,91 @@
+"""Benchmark: one small sweep on a local cluster of 2 workers against 1; the paper preset's cost per task.
+
+Not a test: it prints what it measured in this one run. Usage: python benchmarks/sweep.py
+(make benchmark). The grid is the smoke preset's Cart Pole jobs of 01 and 02 in blocks of one run
+(20 tasks); the last line reads "sweep speed-up, 2 workers vs 1: <x>x".
+
+``--paper-costs E`` instead runs one block task (10 runs) of each kind of the paper preset for its
+first E episodes, one at a time on one core, and prints seconds per episode and the task's cost
+extrapolated to the preset's episodes: early episodes are the short ones, so the extrapolation is
+a lower bound for the episode loop, while the models' fixed minibatches per episode do not change.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from paperlib.experiments import JOB_EPISODES
+from paperlib.sweep import Task, build_tasks, connect, execute_task, run_sweep
+
+
+def small_grid() -> list[Task]:
+    return build_tasks("smoke", ["01_accuracy", "02_planning"], ["CartPole-v1"], runs_per_task=1)
+
+
+def timed_sweep(tasks: list[Task], workers: int) -> float:
+    client, cluster = connect(None, workers)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            start = time.perf_counter()
+            result = run_sweep(tasks, Path(tmp) / "smoke", client, progress=False)
+            seconds = time.perf_counter() - start
+        if not result.ok:
+            raise SystemExit(f"the benchmark sweep failed: {result.failed} {result.skipped}")
+        return seconds
+    finally:
+        client.close()
+        cluster.close()
+
+
+def paper_task(tasks: list[Task], env_id: str, critic: str | None, n: int | None) -> Task:
+    """The paper preset's first block task of a domain (and of a learner, for 02)."""
+    for t in tasks:
+        p = t.parameters
+        if t.kind != "block" or p.get("env_id") != env_id or p["first_run"] != 0:
+            continue
+        if critic is None and "critics" not in p and p.get("target") == "delta":
+            return t
+        if critic is not None and p.get("critics") == [critic] and (critic == "model_free" or p["horizons"] == [n]):
+            return t
+    raise LookupError((env_id, critic, n))
+
+
+def paper_costs(episodes: int) -> None:
+    tasks = build_tasks("paper", ["01_accuracy", "02_planning"])
+    kinds = [(None, None), ("model_free", None), ("model_free_nstep", 10), ("one_step", 10), ("multi_step", 10)]
+    print(f"paper preset, one block task (10 runs) each, its first {episodes} episodes, one core:")
+    print(f"  {'domain':<15} {'task':<24} {'s/episode':>10} {'episodes':>9} {'task, extrapolated':>19}")
+    for env_id in JOB_EPISODES["paper"]:
+        for critic, n in kinds:
+            task = paper_task(tasks, env_id, critic, n)
+            short = replace(task, parameters={**task.parameters, "episodes": episodes})
+            with tempfile.TemporaryDirectory() as tmp:
+                seconds = execute_task(short, tmp)["seconds"]
+            per = seconds / episodes  # the kernel's start and the figures included, so a little high
+            full = task.parameters.get("episodes", JOB_EPISODES["paper"][env_id])
+            name = "01 accuracy, H = 30" if critic is None else f"02 {critic}" + (f" n={n}" if n else "")
+            print(f"  {env_id:<15} {name:<24} {per:>10.2f} {full:>9} {per * full / 3600:>17.2f} h", flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--paper-costs", type=int, metavar="EPISODES", help="measure the paper preset's tasks")
+    args = parser.parse_args()
+    if args.paper_costs:
+        paper_costs(args.paper_costs)
+        return
+    tasks = small_grid()
+    print(f"sweep of {len(tasks)} notebook-run tasks (smoke preset, Cart Pole, 01 and 02, blocks of one run)")
+    one = timed_sweep(tasks, 1)
+    two = timed_sweep(tasks, 2)
+    print(f"  1 worker:  {one:6.1f} s ({one / len(tasks):.1f} s per task)")
+    print(f"  2 workers: {two:6.1f} s")
+    print(f"sweep speed-up, 2 workers vs 1: {one / two:.2f}x")
+
+
+if __name__ == "__main__":
+    main()

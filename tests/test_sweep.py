@@ -1,0 +1,135 @@
+"""`paperlib sweep`: block-split results equal one process, resume after a kill, retries, names, bad input."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+
+import pandas as pd
+import pytest
+
+from paperlib import sweep
+from paperlib.cli import main
+from paperlib.sweep import Task, build_tasks, run_sweep, task_dir
+
+# The tables each notebook writes from its runs, and those derived from them.
+TABLES = {
+    "01_accuracy": ["accuracy.csv", "returns.csv", "accuracy_absolute.csv", "auc_runs.csv", "auc.csv", "claims.csv"],
+    "02_planning": ["planning.csv", "diagnostics.csv", "auc_runs.csv", "auc.csv", "claims.csv"],
+}
+
+
+def test_every_task_of_the_paper_preset_has_its_own_name():
+    tasks = build_tasks("paper")
+    names = [t.name for t in tasks]
+    assert len(set(names)) == len(names) > 150
+    assert all(n.replace(".", "").replace("-", "").replace("_", "").isalnum() for n in names)
+    block = next(t for t in tasks if t.kind == "block" and t.notebook == "02_planning")
+    changed = [
+        replace(block, parameters={**block.parameters, "first_run": block.parameters["first_run"] + 1}),
+        replace(block, parameters={**block.parameters, "seed": 1}),
+        replace(block, preset="quick"),
+        replace(block, tables={"planning.csv": "other.csv"}),
+    ]
+    assert len({block.name, *(t.name for t in changed)}) == 5
+    merge = next(t for t in tasks if t.kind == "merge")
+    assert replace(merge, deps=merge.deps[1:]).name != merge.name  # another split of the runs: another merge
+    assert build_tasks("paper")[-1].notebook == "04_report" and len(build_tasks("paper")[-1].deps) == 8
+
+
+def test_blocks_cover_every_run_of_every_learner_once():
+    tasks = build_tasks("paper", ["02_planning"], ["Acrobot-v1"], runs_per_task=15)
+    blocks = [t.parameters for t in tasks if t.kind == "block"]
+    covered = [
+        (p["critics"][0], n, r)
+        for p in blocks
+        for n in (p["horizons"] if p["critics"][0] != "model_free" else [0])
+        for r in range(p["first_run"], p["first_run"] + p["runs"])
+    ]
+    assert len(covered) == len(set(covered)) == 50 * (1 + 3 * 6)  # TD(0), and three critics at six horizons
+    assert {p["runs"] for p in blocks} == {15, 5}
+    # populations as the notebook forms them: the n-step and one-step critics over all horizons at once
+    assert len(blocks) == 4 * (1 + 1 + 1 + 6)
+
+
+@pytest.mark.parametrize("notebook", ["01_accuracy", "02_planning"])
+def test_block_split_merge_equals_one_process(notebook, smoke_sweep, accuracy_run, planning_run):
+    base, tasks, result = smoke_sweep
+    assert result.ok and len(result.done) == len(tasks)
+    one_process = {"01_accuracy": accuracy_run, "02_planning": planning_run}[notebook]
+    merged = base / notebook / "CartPole-v1"
+    for name in TABLES[notebook]:
+        assert (merged / name).read_bytes() == (one_process / name).read_bytes(), name
+    assert (merged / f"{notebook}.ipynb").exists()  # the notebook ran on the merged tables
+    blocks = [t for t in tasks if t.notebook == notebook and t.kind == "block"]
+    assert len(blocks) == {"01_accuracy": 4, "02_planning": 5}[notebook]
+    for t in blocks:  # each block in its own folder, with its executed notebook
+        assert (task_dir(base, t.name) / f"{notebook}.ipynb").exists()
+    status = pd.read_csv(base / "sweep" / "tasks.csv")
+    assert set(status["status"]) == {"done"} and status["seconds"].gt(0).all()
+    assert "sweep finished" in (base / "sweep" / "sweep.log").read_text()
+
+
+def test_a_sweep_killed_and_started_again_equals_an_uninterrupted_one(smoke_sweep, tmp_path):
+    uninterrupted, _, _ = smoke_sweep
+    args = ["sweep", "--preset", "smoke", "--only", "01_accuracy", "--env-ids", "CartPole-v1"]
+    args += ["--runs-per-task", "1", "--workers", "2", "--output-dir", str(tmp_path), "--quiet"]
+    command = [sys.executable, "-m", "paperlib.cli", *args]
+    base = tmp_path / "smoke"
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.time() + 240
+    while not list((base / "sweep" / "tasks").glob("[!.]*")) and time.time() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)  # after the first task, while others run
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, output
+    finished = {p.name: json.loads((p / "task.json").read_text()) for p in (base / "sweep" / "tasks").glob("[!.]*")}
+    assert 1 <= len(finished) < 5
+    assert main(args) == 0
+    log = (base / "sweep" / "sweep.log").read_text()
+    assert "interrupted" in log and f"({len(finished)} done before" in log
+    for name, record in finished.items():  # kept, not redone
+        assert json.loads((base / "sweep" / "tasks" / name / "task.json").read_text()) == record
+    for name in TABLES["01_accuracy"]:
+        want = (uninterrupted / "01_accuracy" / "CartPole-v1" / name).read_bytes()
+        assert (base / "01_accuracy" / "CartPole-v1" / name).read_bytes() == want, name
+    assert not list((base / "sweep" / "tasks").glob(".*"))  # no interrupted attempt left behind
+
+
+def test_a_failing_task_is_retried_reported_and_the_others_go_on(dask_client, tmp_path):
+    bad = Task("00_theory", "smoke", "", "whole", {"n_states": 1})  # fails when the notebook checks it
+    reader = Task("04_report", "smoke", "", "whole", {}, deps=(bad.name,))
+    good = next(t for t in build_tasks("smoke", ["01_accuracy"], ["Acrobot-v1"], runs_per_task=1) if t.kind == "block")
+    result = run_sweep([bad, reader, good], tmp_path, dask_client, retries=1, progress=False)
+    assert result.done == [good.name] and list(result.skipped) == [reader.name]
+    assert "ParameterError" in result.failed[bad.name] and "'n_states'" in result.failed[bad.name]
+    kept = result.failed[bad.name].split("error notebook: ")[1].rstrip(")")
+    assert kept.endswith("00_theory.failed.ipynb") and os.path.exists(kept)
+    status = pd.read_csv(tmp_path / "sweep" / "tasks.csv").set_index("name")
+    assert status.loc[bad.name, "attempts"] == 2 and status.loc[bad.name, "status"] == "failed"
+    assert status.loc[reader.name, "status"] == "skipped" and status.loc[good.name, "status"] == "done"
+    assert not task_dir(tmp_path, bad.name).exists()
+
+
+def test_bad_input_fails_fast_with_the_parameter_named(tmp_path, capsys):
+    common = ["sweep", "--preset", "smoke", "--only", "00_theory", "--output-dir", str(tmp_path)]
+    start = time.perf_counter()
+    assert main([*common, "--scheduler", "tcp://127.0.0.1:9"]) == 2  # nothing listens there
+    assert time.perf_counter() - start < sweep.CONNECT_TIMEOUT_S + 10
+    err = capsys.readouterr().err
+    assert "'--scheduler'" in err and "no Dask scheduler answered" in err
+    assert main([*common, "--scheduler", "tcp://127.0.0.1:9", "--workers", "2"]) == 2
+    assert "'--workers'" in capsys.readouterr().err
+    assert main(["sweep", "--preset", "smoke", "--env-ids", "Pong-v5", "--dry-run"]) == 2
+    assert "'--env-ids'" in capsys.readouterr().err
+    assert not (tmp_path / "smoke").exists()
+
+
+def test_dry_run_prints_the_task_table_and_runs_nothing(tmp_path, capsys):
+    assert main(["sweep", "--preset", "paper", "--dry-run", "--output-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "02_planning" in out and "est_s" in out and f"{len(build_tasks('paper'))} tasks" in out
+    assert "core-hours" in out and not (tmp_path / "paper").exists()
