@@ -30,6 +30,7 @@ test: lint
 benchmark: $(STAMP)
 	$(BIN)/python benchmarks/population.py
 	$(BIN)/python benchmarks/planning.py
+	$(BIN)/python benchmarks/sweep.py
 
 clean-venv:
 	rm -rf $(VENV)

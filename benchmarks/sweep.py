@@ -5,18 +5,23 @@ Not a test: it prints what it measured in this one run. Usage: python benchmarks
 (20 tasks); the last line reads "sweep speed-up, 2 workers vs 1: <x>x".
 
 ``--paper-costs E`` instead runs one block task (10 runs) of each kind of the paper preset for its
-first E episodes, one at a time on one core, and prints seconds per episode and the task's cost
-extrapolated to the preset's episodes: early episodes are the short ones, so the extrapolation is
-a lower bound for the episode loop, while the models' fixed minibatches per episode do not change.
+first E episodes, one at a time on one core, and prints the episode loop's seconds per episode (as
+the notebook records it), the rest of the task (kernel start, imports, figures) and the task's cost
+extrapolated to the preset's episodes. Early episodes are the short ones, so the extrapolation is
+a lower bound: the models' minibatches per episode are fixed, but measuring and acting grow with
+an episode's length.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
+
+import pandas as pd
 
 from paperlib.experiments import JOB_EPISODES
 from paperlib.sweep import Task, build_tasks, connect, execute_task, run_sweep
@@ -49,26 +54,40 @@ def paper_task(tasks: list[Task], env_id: str, critic: str | None, n: int | None
             continue
         if critic is None and "critics" not in p and p.get("target") == "delta":
             return t
-        if critic is not None and p.get("critics") == [critic] and (critic == "model_free" or p["horizons"] == [n]):
+        if critic is not None and p.get("critics") == [critic] and (n is None or p["horizons"] == [n]):
             return t
     raise LookupError((env_id, critic, n))
 
 
 def paper_costs(episodes: int) -> None:
     tasks = build_tasks("paper", ["01_accuracy", "02_planning"])
-    kinds = [(None, None), ("model_free", None), ("model_free_nstep", 10), ("one_step", 10), ("multi_step", 10)]
+    # 01; then 02's populations: TD(0), the n-step and one-step critics over all horizons at once, the
+    # multi-step model at a middle and at the largest n
+    kinds = [(None, None), ("model_free", None), ("model_free_nstep", None), ("one_step", None)]
+    kinds += [("multi_step", 3), ("multi_step", 10)]
     print(f"paper preset, one block task (10 runs) each, its first {episodes} episodes, one core:")
-    print(f"  {'domain':<15} {'task':<24} {'s/episode':>10} {'episodes':>9} {'task, extrapolated':>19}")
+    print(f"  {'domain':<15} {'task':<26} {'s/episode':>9} {'start':>6} {'episodes':>8} {'task, extrapolated':>18}")
     for env_id in JOB_EPISODES["paper"]:
         for critic, n in kinds:
             task = paper_task(tasks, env_id, critic, n)
             short = replace(task, parameters={**task.parameters, "episodes": episodes})
             with tempfile.TemporaryDirectory() as tmp:
-                seconds = execute_task(short, tmp)["seconds"]
-            per = seconds / episodes  # the kernel's start and the figures included, so a little high
+                wall = execute_task(short, tmp)["seconds"]
+                loop = experiment_seconds(Path(tmp), short)
+            per, start = loop / episodes, wall - loop  # start: the kernel, imports, figures, claims
             full = task.parameters.get("episodes", JOB_EPISODES["paper"][env_id])
-            name = "01 accuracy, H = 30" if critic is None else f"02 {critic}" + (f" n={n}" if n else "")
-            print(f"  {env_id:<15} {name:<24} {per:>10.2f} {full:>9} {per * full / 3600:>17.2f} h", flush=True)
+            name = "01 accuracy, H = 30" if critic is None else f"02 {critic}"
+            name += f" n={n}" if n else " n=all" if critic in ("model_free_nstep", "one_step") else ""
+            hours = (start + per * full) / 3600
+            print(f"  {env_id:<15} {name:<26} {per:>9.2f} {start:>5.0f}s {full:>8} {hours:>16.2f} h", flush=True)
+
+
+def experiment_seconds(base: Path, task: Task) -> float:
+    """The episode loop's own time, as the notebook recorded it beside its raw table."""
+    folder = base / "sweep" / "tasks" / task.name
+    if task.notebook == "01_accuracy":
+        return float(json.loads((folder / "accuracy.csv.meta.json").read_text())["seconds"])
+    return float(pd.read_csv(folder / "timings.csv")["seconds"].sum())
 
 
 def main() -> None:
