@@ -22,9 +22,10 @@ lint: $(STAMP)
 	$(BIN)/ruff check paperlib tests benchmarks
 	$(BIN)/ruff format --check paperlib tests benchmarks
 
-# The linter first, then unit tests and nbval over every notebook at the smoke preset.
+# The linter first, then the tests (they run every notebook once at the smoke preset under papermill,
+# fixtures in tests/conftest.py) and nbval over 00_theory, the notebook whose stored outputs are checked.
 test: lint
-	PAPERLIB_PRESET=smoke MPLBACKEND=Agg $(BIN)/python -m pytest tests notebooks \
+	PAPERLIB_PRESET=smoke MPLBACKEND=Agg $(BIN)/python -m pytest tests notebooks/00_theory.ipynb \
 		--nbval-lax --nbval-current-env -p no:randomly -q
 
 benchmark: $(STAMP)

@@ -22,7 +22,7 @@ import uuid
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
 import pandas as pd
 
@@ -100,7 +100,7 @@ def build_tasks(
         for job in spec.jobs(preset):
             job = dict(job)
             subdir = job.pop("subdir", "")
-            if env_ids and job.get("env_id") not in env_ids and "env_id" in job:
+            if env_ids and "env_id" in job and job["env_id"] not in env_ids:
                 continue
             if spec.name == "04_report":
                 report = Task(spec.name, preset, subdir, "whole", job)
@@ -364,7 +364,6 @@ def run_sweep(
     client: Any,
     retries: int = DEFAULT_RETRIES,
     progress: bool = True,
-    execute: Callable[[Task, str], dict] = execute_task,
 ) -> SweepResult:
     """Run every task not already done, each once its dependencies are, longest (by estimate) first.
 
@@ -405,7 +404,12 @@ def run_sweep(
     def submit(task: Task) -> None:
         attempts[task.name] = attempts.get(task.name, 0) + 1
         future = client.submit(
-            execute, task, str(base), key=f"{task.name}-{attempts[task.name]}", pure=False, priority=int(est[task.name])
+            execute_task,
+            task,
+            str(base),
+            key=f"{task.name}-{attempts[task.name]}",
+            pure=False,
+            priority=int(est[task.name]),
         )
         running[future] = task.name
         futures.add(future)
@@ -417,7 +421,7 @@ def run_sweep(
                 log.info("skipped %s: %s failed", t.name, name)
                 skip_readers(t.name)
 
-    bar = tqdm(total=len(tasks), initial=len(done), desc="sweep", unit="task", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=len(tasks), initial=len(done), desc="sweep", unit="task", disable=not progress, mininterval=2.0)
     _write_status(base, tasks, done, failed, skipped, seconds, attempts)
     with _interrupts_as_keyboard_interrupt():
         try:
@@ -426,7 +430,8 @@ def run_sweep(
             while running:
                 batch = futures.next_batch(block=False)
                 if not batch:
-                    bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=True)
+                    bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=False)
+                    bar.update(0)  # redraws at most every mininterval
                     time.sleep(0.5)
                     continue
                 for future in batch:
@@ -457,6 +462,9 @@ def run_sweep(
         finally:
             bar.close()
             _write_status(base, tasks, done, failed, skipped, seconds, attempts)
+    for t in tasks:  # waiting on a task that is not part of this sweep and not done
+        if t.name not in done and t.name not in failed and t.name not in skipped:
+            skipped[t.name] = f"it reads {[d for d in t.deps if d not in done]}, not done and not in this sweep"
     result = SweepResult(sorted(done), failed, skipped, time.perf_counter() - start)
     log.info(
         "sweep finished in %.0f s: %d done, %d failed, %d skipped",
@@ -471,11 +479,12 @@ def run_sweep(
 
 
 def _counts(tasks, done, failed, skipped, client, running) -> dict[str, int]:
-    try:
-        processing = {k for keys in client.processing().values() for k in keys}
+    try:  # a worker's processing list holds the task it runs and those queued behind it
+        processing, threads = client.processing(), client.nthreads()
     except Exception:  # the scheduler is busy or gone: show what is known without it
-        processing = set()
-    now = sum(1 for f in running if f.key in processing)
+        processing, threads = {}, {}
+    ours = {f.key for f in running}
+    now = sum(min(len([k for k in keys if k in ours]), threads.get(w, 1)) for w, keys in processing.items())
     return {
         "done": len(done),
         "running": now,

@@ -56,11 +56,14 @@ def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(smoke_reproduc
     assert "theory.gamma_n_fixed_point" in (base / "REPORT.md").read_text()
     # A rerun of one notebook (on a copy of the results) replaces its own timing and keeps the others'.
     shutil.copytree(base, tmp_path / "smoke")
+    report_dir = tmp_path / "smoke" / "04_report"
+    (report_dir / "04_report.ipynb").unlink()
     assert (
-        main(["reproduce", "--preset", "smoke", "--only", "00_theory", "--output-dir", str(tmp_path), "--quiet"]) == 0
+        main(["reproduce", "--preset", "smoke", "--only", "04_report", "--output-dir", str(tmp_path), "--quiet"]) == 0
     )
     again = pd.read_csv(tmp_path / "smoke" / "timings.csv").set_index("notebook")
-    assert len(again) == 3 and again.loc["00_theory", "workers"] == 1
+    assert len(again) == 3 and (report_dir / "04_report.ipynb").exists()
+    assert again.loc["04_report", "seconds"] != times.set_index("notebook").loc["04_report", "seconds"]
     assert again.loc["03_breakout", "seconds"] == times.set_index("notebook").loc["03_breakout", "seconds"]
 
 

@@ -183,27 +183,21 @@ def test_bad_parameters_fail_with_a_message_naming_them(given, names):
 
 
 # ---- The notebook under papermill -------------------------------------------------------------------
-def test_notebook_runs_under_papermill_at_smoke(tmp_path):
-    papermill = pytest.importorskip("papermill")
-    papermill.execute_notebook(
-        str(theory.SPEC.path),
-        str(tmp_path / "00_theory.ipynb"),
-        parameters={"preset": "smoke", "output_dir": str(tmp_path), "n_mdps": 2},
-        kernel_name="python3",
-        progress_bar=False,
-    )
-    gap = pd.read_csv(tmp_path / "composition_gap.csv")
+def test_notebook_under_papermill_writes_its_tables(smoke_reproduce):
+    out = smoke_reproduce / "smoke" / "00_theory"  # `paperlib reproduce` ran it with papermill
+    n_mdps = theory.SPEC.presets["smoke"]["n_mdps"]
+    gap = pd.read_csv(out / "composition_gap.csv")
     assert {"mdp", "horizon", "stochasticity", "tv_gap"} <= set(gap.columns)
-    assert sorted(gap.mdp.unique()) == [0, 1]  # the explicit parameter reached the notebook
+    assert sorted(gap.mdp.unique()) == list(range(n_mdps))
     assert gap[gap.stochasticity == 0].tv_gap_max.max() < 1e-12
     assert gap[(gap.stochasticity > 0) & (gap.approximation == "mode")].tv_gap.max() > 1e-3
-    comp = pd.read_csv(tmp_path / "compounding_error.csv")
+    comp = pd.read_csv(out / "compounding_error.csv")
     assert (comp.error_max <= comp.bound * (1 + 1e-12)).all()
-    assert pd.read_csv(tmp_path / "claims.csv").holds.all()
-    meta = json.loads((tmp_path / "composition_gap.csv.meta.json").read_text())
-    assert meta["params"]["n_mdps"] == 2 and meta["params"]["preset"] == "smoke"
+    assert pd.read_csv(out / "claims.csv").holds.all()
+    meta = json.loads((out / "composition_gap.csv.meta.json").read_text())
+    assert meta["params"]["n_mdps"] == n_mdps and meta["params"]["preset"] == "smoke"
     for name in ("composition_gap", "compounding_error"):
-        assert (tmp_path / f"{name}.png").stat().st_size > 0 and (tmp_path / f"{name}.pdf").exists()
+        assert (out / f"{name}.png").stat().st_size > 0 and (out / f"{name}.pdf").exists()
 
 
 def test_notebook_fails_fast_on_a_bad_parameter(tmp_path):
