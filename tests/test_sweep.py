@@ -133,3 +133,28 @@ def test_dry_run_prints_the_task_table_and_runs_nothing(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "02_planning" in out and "est_s" in out and f"{len(build_tasks('paper'))} tasks" in out
     assert "core-hours" in out and not (tmp_path / "paper").exists()
+
+
+def test_a_task_whose_worker_is_lost_runs_again(dask_client, tmp_path):
+    import threading
+
+    task = next(t for t in build_tasks("smoke", ["01_accuracy"], ["Acrobot-v1"], runs_per_task=1) if t.kind == "block")
+    killed = []
+
+    def kill_its_worker():  # once the task runs, kill the worker process that runs it
+        deadline = time.time() + 120
+        while time.time() < deadline and not killed:
+            for worker, keys in dask_client.processing().items():
+                if any(str(k).startswith(task.name) for k in keys) and list((tmp_path / "sweep" / "tasks").glob(".*")):
+                    pid = dask_client.run(os.getpid, workers=[worker])[worker]
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                    return
+            time.sleep(0.2)
+
+    killer = threading.Thread(target=kill_its_worker)
+    killer.start()
+    result = run_sweep([task], tmp_path, dask_client, progress=False)
+    killer.join()
+    assert killed and result.ok and result.done == [task.name]
+    assert (task_dir(tmp_path, task.name) / "accuracy.csv").exists()
