@@ -26,7 +26,7 @@ from .breakout import (
     split_episodes,
 )
 from .breakout_objects import position_errors
-from .config import ATARI_APPENDIX, TARGETS, NotebookSpec, Param, ParameterError, torch_threads
+from .config import ATARI_APPENDIX, TARGETS, NotebookParams, NotebookSpec, Param, ParameterError, torch_threads
 from .frame_models import ARCHITECTURE, DELTA_OUT_SCALE, FrameEnsemble, FrameModelConfig, predict_multi, rollout
 from .results import save_torch
 from .rng import RunStreams, run_seeds
@@ -36,7 +36,38 @@ MODELS: tuple[str, ...] = ("one_step", "multi_step")
 REFERENCE = "copy_last"  # predicts that nothing moves: the error a model has to beat
 
 
-def model_config(kind: str, p, frame_shape: tuple[int, int, int]) -> FrameModelConfig:
+@dataclass(frozen=True, kw_only=True)
+class BreakoutParams(NotebookParams):
+    """The parameters of a run of 03_breakout (``SPEC``), resolved and validated."""
+
+    episodes: int
+    test_episodes: int
+    max_episode_steps: int | None
+    epsilon: float
+    frame_skip: int
+    sticky_prob: float
+    frame_size: str
+    grayscale: bool
+    history: int
+    max_horizon: int
+    target: str
+    residual_blocks: int
+    unit_size: int
+    latent_size: int
+    final_conv_size: int
+    batch_size: int
+    lr: float
+    train_steps: int
+    seeds: int
+    eval_starts: int
+    random_episodes: int
+    example_rows: int
+    device: str
+    retrain: bool
+    rebuild_data: bool
+
+
+def model_config(kind: str, p: BreakoutParams, frame_shape: tuple[int, int, int]) -> FrameModelConfig:
     """The config of the ``one_step`` or ``multi_step`` model for resolved notebook parameters."""
     if kind not in MODELS:
         raise ParameterError(f"parameter 'kind' = {kind!r} is not allowed: expected one of {list(MODELS)}")
@@ -70,7 +101,7 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def model_seeds(p) -> list[int]:
+def model_seeds(p: BreakoutParams) -> list[int]:
     """The training seeds of the reported models: ``p.seeds`` of them from base seed ``p.seed``."""
     return run_seeds(p.seed, p.seeds)
 
@@ -118,7 +149,7 @@ def _held_out_point(
 def train(
     kind: str,
     data: FrameDataset,
-    p,
+    p: BreakoutParams,
     device: torch.device,
     progress: bool = True,
     checkpoint: str | Path | None = None,
@@ -486,7 +517,11 @@ def examples(
 
 
 def train_both(
-    data: FrameDataset, p, device: torch.device, progress: bool = True, held_out: FrameDataset | None = None
+    data: FrameDataset,
+    p: BreakoutParams,
+    device: torch.device,
+    progress: bool = True,
+    held_out: FrameDataset | None = None,
 ) -> tuple[dict[str, FrameEnsemble], dict[str, TrainResult]]:
     """Train (or load) the one-step and the multi-step model under the same budget, each with its
     held-out learning curve when ``held_out`` is given.
@@ -512,7 +547,7 @@ def train_both(
     return {k: v[0] for k, v in out.items()}, {k: v[1] for k, v in out.items()}
 
 
-def size_table(p, paper: Mapping[str, Any]) -> pd.DataFrame:
+def size_table(p: BreakoutParams, paper: Mapping[str, Any]) -> pd.DataFrame:
     """This run's data and model sizes beside the paper preset's (what a smaller preset shrinks)."""
     names = [
         "episodes",
@@ -542,7 +577,7 @@ def size_table(p, paper: Mapping[str, Any]) -> pd.DataFrame:
 # --------------------------------------------------------------------------------------------
 # The notebook's parameters
 # --------------------------------------------------------------------------------------------
-def record_config(p) -> RecordConfig:
+def record_config(p: BreakoutParams) -> RecordConfig:
     """The recording parameters of a resolved notebook run (train and held-out together)."""
     return RecordConfig(
         episodes=p.episodes + p.test_episodes,
@@ -673,10 +708,11 @@ SPEC = NotebookSpec(
             random_episodes=30,
         ),
     },
+    config=BreakoutParams,
 )
 
 
-def check_params(p) -> None:
+def check_params(p: BreakoutParams) -> None:
     """Checks that span parameters (SPEC checks each alone); raises ParameterError."""
     if p.max_episode_steps is not None and p.max_episode_steps < p.history + p.max_horizon:
         raise ParameterError(
@@ -685,7 +721,7 @@ def check_params(p) -> None:
         )
 
 
-def train_test(data: EpisodeData, p) -> tuple[FrameDataset, FrameDataset]:
+def train_test(data: EpisodeData, p: BreakoutParams) -> tuple[FrameDataset, FrameDataset]:
     """The training and held-out datasets, split by whole episodes (seeded by ``p.seed``)."""
     train_ids, test_ids = split_episodes(data.n_episodes, p.test_episodes, p.seed)
     return (
@@ -694,7 +730,7 @@ def train_test(data: EpisodeData, p) -> tuple[FrameDataset, FrameDataset]:
     )
 
 
-def score_table(data: EpisodeData, p) -> pd.DataFrame:
+def score_table(data: EpisodeData, p: BreakoutParams) -> pd.DataFrame:
     """Mean score per episode: the ε-greedy controller (the recorded episodes) against random play.
 
     The random policy plays ``p.random_episodes`` episodes under the same settings and step cap.

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
@@ -275,6 +275,19 @@ class Block:
     work: float
 
 
+@dataclass(frozen=True, kw_only=True)
+class NotebookParams:
+    """A notebook run's resolved, validated parameters, as the engine receives them: each notebook
+    subclasses this with one typed field per parameter it declares (``NotebookSpec.config``)."""
+
+    preset: str
+    seed: int
+    output_dir: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
 @dataclass(frozen=True)
 class NotebookSpec:
     """A notebook's parameters, its presets, and the jobs `paperlib reproduce` runs for it."""
@@ -287,13 +300,17 @@ class NotebookSpec:
     jobs: Callable[[str], Sequence[Mapping[str, Any]]] = field(default=lambda preset: [{"subdir": ""}])
     # How `paperlib sweep` splits a job (its resolved parameters, runs per task) into blocks; None: the
     # job is one task. A notebook with blocks takes BLOCK_PARAMS.
-    blocks: Callable[["Params", int], Sequence[Block]] | None = None
+    blocks: Callable[[Any, int], Sequence[Block]] | None = None
     # Raw table -> the function that puts its rows in the notebook's order: a merge of blocks applies
     # it, and so does the one-process run, so that both write the same file.
     table_order: Mapping[str, Callable[[Any], Any]] = field(default_factory=dict)
+    # The typed parameters ``resolve`` returns: one field per parameter, the common ones included.
+    config: type[NotebookParams] = NotebookParams
 
     def __post_init__(self) -> None:
         names = {p.name for p in self.all_params}
+        typed = {f.name for f in fields(self.config)}
+        assert typed == names, f"{self.name}: {self.config.__name__} has {sorted(typed ^ names)} unlike its params"
         for preset, values in self.presets.items():
             assert preset in PRESETS, (self.name, preset)
             unknown = set(values) - names
@@ -307,30 +324,9 @@ class NotebookSpec:
     def path(self) -> Path:
         return notebooks_dir() / f"{self.name}.ipynb"
 
-    def resolve(self, given: Mapping[str, Any]) -> "Params":
-        """Validate this notebook's parameters; see :func:`resolve`."""
+    def resolve(self, given: Mapping[str, Any]) -> Any:
+        """Validate this notebook's parameters into its ``config``; see :func:`resolve`."""
         return resolve(self, given)
-
-
-@dataclass(frozen=True)
-class Params:
-    """Resolved, validated parameters of one notebook run (attribute access, read-only)."""
-
-    notebook: str
-    values: Mapping[str, Any]
-
-    def __getattr__(self, name: str) -> Any:
-        try:
-            return self.__dict__["values"][name]
-        except KeyError:
-            raise AttributeError(name) from None
-
-    def as_dict(self) -> dict[str, Any]:
-        return dict(self.values)
-
-    def __repr__(self) -> str:
-        inner = ", ".join(f"{k}={v!r}" for k, v in self.values.items())
-        return f"Params({self.notebook}: {inner})"
 
 
 def repo_root() -> Path:
@@ -353,7 +349,7 @@ def default_preset() -> str:
     return os.environ.get("PAPERLIB_PRESET") or DEFAULT_PRESET
 
 
-def resolve(spec: NotebookSpec, given: Mapping[str, Any]) -> Params:
+def resolve(spec: NotebookSpec, given: Mapping[str, Any]) -> NotebookParams:
     """Validate a notebook's parameters (e.g. its ``globals()``) against its spec.
 
     Explicit (non-None) values override the preset; every value is checked, and the first bad
@@ -373,7 +369,7 @@ def resolve(spec: NotebookSpec, given: Mapping[str, Any]) -> Params:
         values[name] = param.check(value)
     out = values["output_dir"]
     values["output_dir"] = str(Path(out) if out else output_root() / preset / spec.name)
-    return Params(spec.name, values)
+    return spec.config(**values)
 
 
 @contextmanager

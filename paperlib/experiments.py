@@ -24,9 +24,9 @@ from .config import (
     TARGETS,
     Block,
     ControlHyperparams,
+    NotebookParams,
     NotebookSpec,
     Param,
-    Params,
     run_blocks,
     torch_threads,
 )
@@ -333,7 +333,22 @@ def _accuracy_jobs(preset: str) -> list[dict]:
     return jobs
 
 
-def _accuracy_blocks(p: Params, runs_per_task: int) -> list[Block]:
+@dataclass(frozen=True, kw_only=True)
+class AccuracyParams(NotebookParams):
+    """The parameters of a run of 01_accuracy (``SPEC``), resolved and validated."""
+
+    env_id: str
+    runs: int
+    episodes: int
+    max_horizon: int
+    target: str
+    compare_targets: bool
+    adam_check_episodes: int
+    first_run: int
+    from_sweep: bool
+
+
+def _accuracy_blocks(p: AccuracyParams, runs_per_task: int) -> list[Block]:
     """A job of 01 as sweep tasks: its runs in blocks, for its target and, if it compares targets,
     the other one (merged into accuracy_<other>.csv, as the notebook names it, and returns_<other>.csv)."""
     targets = [p.target] + [t for t in TARGETS if t != p.target and p.compare_targets]
@@ -406,11 +421,12 @@ SPEC = NotebookSpec(
     },
     jobs=_accuracy_jobs,
     blocks=_accuracy_blocks,
+    config=AccuracyParams,
     table_order={"accuracy.csv": error_order, "returns.csv": return_order},
 )
 
 
-def accuracy_config(p) -> AccuracyConfig:
+def accuracy_config(p: AccuracyParams) -> AccuracyConfig:
     """The experiment a notebook's resolved parameters describe."""
     return AccuracyConfig(
         env_id=p.env_id,

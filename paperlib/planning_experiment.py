@@ -24,9 +24,9 @@ from .config import (
     CONTROL_ENV_IDS,
     Block,
     ControlHyperparams,
+    NotebookParams,
     NotebookSpec,
     Param,
-    Params,
     repo_root,
     run_blocks,
     torch_threads,
@@ -326,7 +326,22 @@ def planning_order(table: pd.DataFrame) -> pd.DataFrame:
     return ordered(table, ["critic", "horizon", "episode", "run"], {"critic": CRITICS}) if len(table) else table
 
 
-def load_planning(p: Params, out: Path) -> PlanningResult:
+@dataclass(frozen=True, kw_only=True)
+class PlanningParams(NotebookParams):
+    """The parameters of a run of 02_planning (``SPEC``), resolved and validated."""
+
+    env_id: str
+    runs: int
+    episodes: int
+    horizons: list[int]
+    critics: list[str]
+    rollouts: int
+    bootstrap: str
+    first_run: int
+    from_sweep: bool
+
+
+def load_planning(p: PlanningParams, out: Path) -> PlanningResult:
     """The result of a notebook run from the raw tables `paperlib sweep` merged into ``out``, checked
     to hold every learner, run and episode that ``p`` asks for."""
     returns, diagnostics, seconds = (pd.read_csv(out / f) for f in ("planning.csv", "diagnostics.csv", "timings.csv"))
@@ -417,7 +432,7 @@ def reward_lr_check(
     return pd.DataFrame(rows)
 
 
-def _planning_blocks(p: Params, runs_per_task: int) -> list[Block]:
+def _planning_blocks(p: PlanningParams, runs_per_task: int) -> list[Block]:
     """A job of 02 as sweep tasks: each population of ``populations`` (a critic over the horizons it
     shares one population for, or the multi-step model at one n) alone, its runs in blocks. Run r
     keeps its seed in every block, so learners stay paired by seed."""
@@ -434,7 +449,7 @@ def _planning_blocks(p: Params, runs_per_task: int) -> list[Block]:
 class PlanningSpec(NotebookSpec):
     """NotebookSpec plus this notebook's cross-parameter checks (all before any work)."""
 
-    def resolve(self, given: Mapping[str, Any]) -> Params:
+    def resolve(self, given: Mapping[str, Any]) -> PlanningParams:
         p = super().resolve(given)
         params = {q.name: q for q in self.all_params}
         if p.seed == TUNING_SEED:
@@ -501,11 +516,12 @@ SPEC = PlanningSpec(
     },
     jobs=domain_jobs,
     blocks=_planning_blocks,
+    config=PlanningParams,
     table_order={"planning.csv": planning_order, "diagnostics.csv": planning_order},
 )
 
 
-def planning_config(p: Params) -> dict[str, Any]:
+def planning_config(p: PlanningParams) -> dict[str, Any]:
     """The sweep a notebook's resolved parameters describe, as ``run_planning_grid`` keywords."""
     return dict(
         env_id=p.env_id,

@@ -11,7 +11,7 @@ import pandas as pd
 import tqdm
 
 from .claims import EXACT_TOL
-from .config import APPENDIX, NotebookSpec, Param, ParameterError, Params
+from .config import APPENDIX, NotebookParams, NotebookSpec, Param, ParameterError
 from .planning import BOOTSTRAPS, bootstrap_exponent  # Algorithm 1's exponent, as 02_planning uses it
 
 APPROXIMATIONS: tuple[str, ...] = ("exact", "mean", "mode")
@@ -27,10 +27,26 @@ MAX_ENUMERATION_FLOATS = 2 * 10**7
 # --------------------------------------------------------------------------------------------
 # Parameters
 # --------------------------------------------------------------------------------------------
+@dataclass(frozen=True, kw_only=True)
+class TheoryParams(NotebookParams):
+    """The parameters of a run of 00_theory (``SPEC``), resolved and validated."""
+
+    n_states: int
+    n_actions: int
+    n_mdps: int
+    max_horizon: int
+    stochasticity: list[float]
+    epsilon: float
+    systems: list[str]
+    rollout_horizon: int
+    n_starts: int
+    gamma: float
+
+
 class TheorySpec(NotebookSpec):
     """NotebookSpec plus the cross-parameter checks this notebook needs (all before any work)."""
 
-    def resolve(self, given: Mapping[str, Any]) -> Params:
+    def resolve(self, given: Mapping[str, Any]) -> TheoryParams:
         p = super().resolve(given)
         params = {q.name: q for q in self.all_params}
         if not p.gamma < 1:
@@ -96,6 +112,7 @@ SPEC = TheorySpec(
             "n_starts": 10000,
         },
     },
+    config=TheoryParams,
 )
 
 
@@ -227,7 +244,7 @@ def total_variation(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return 0.5 * np.abs(p - q).sum(-1)
 
 
-def composition_gap(p: Params) -> pd.DataFrame:
+def composition_gap(p: TheoryParams) -> pd.DataFrame:
     """Tidy table: TV between composed T^n and each decomposition, per MDP, horizon, kappa."""
     rows = []
     for kappa in tqdm.tqdm(p.stochasticity, desc="stochasticity levels"):
@@ -253,7 +270,7 @@ def composition_gap(p: Params) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def literal_agreement(p: Params, max_n: int = 5) -> float:
+def literal_agreement(p: TheoryParams, max_n: int = 5) -> float:
     """Largest |vectorised recursion - literal enumeration| on MDP 0 at the largest kappa, n <= max_n."""
     n_max = min(max_n, p.max_horizon)
     mdps = random_mdps(1, p.n_states, p.n_actions, max(p.stochasticity), p.seed)
@@ -267,7 +284,7 @@ def literal_agreement(p: Params, max_n: int = 5) -> float:
     return float(worst)
 
 
-def state_independent_policy_gap(p: Params) -> float:
+def state_independent_policy_gap(p: TheoryParams) -> float:
     """Largest TV of the "mean" decomposition when pi(a|s) does not depend on s (at the largest kappa).
 
     With an open-loop policy the actions carry no information about the states, so the open-loop
@@ -379,7 +396,7 @@ def lipschitz_bound(epsilon: float, K: float, n: int) -> float:
     return epsilon * sum(K**i for i in range(n))
 
 
-def compounding_error(p: Params) -> pd.DataFrame:
+def compounding_error(p: TheoryParams) -> pd.DataFrame:
     """Tidy table: mean and max n-step error of the composed one-step model and of the direct models.
 
     One-step model: T_hat(s, a) = T(s, a) + epsilon*delta_1(s, a), fed its own output n times.
@@ -470,7 +487,7 @@ def n_step_fixed_point(P: np.ndarray, r: np.ndarray, gamma: float, n: int, expon
     return np.linalg.solve(np.eye(len(r)) - gamma**exponent * Pi, ret)
 
 
-def bootstrap_fixed_points(p: Params) -> pd.DataFrame:
+def bootstrap_fixed_points(p: TheoryParams) -> pd.DataFrame:
     """Tidy table: max |fixed point - Q^pi| of each bootstrap form at each horizon."""
     P, r = state_action_chain(reference_mdp(p.n_states, p.n_actions, p.seed))
     q = q_pi(P, r, p.gamma)
@@ -513,7 +530,7 @@ def terminating_mdp(n_states: int, n_actions: int, seed: int) -> tuple[FiniteMDP
     return FiniteMDPs(mdp.T, mdp.pi, np.ones_like(mdp.R)), p_term
 
 
-def termination_fixed_points(p: Params, gamma: float = TERMINATION_GAMMA) -> pd.DataFrame:
+def termination_fixed_points(p: TheoryParams, gamma: float = TERMINATION_GAMMA) -> pd.DataFrame:
     """Tidy table: fixed points of the n-step target with and without a termination model, against Q^pi.
 
     With termination model p_hat the target is
