@@ -7,7 +7,7 @@ from functools import cached_property
 
 import torch
 
-from .envs import Episodes
+from .envs import Episodes, action_windows
 from .rng import RunStreams
 
 
@@ -176,11 +176,7 @@ class PopulationBuffer:
     def action_windows(self, max_len: int) -> torch.Tensor:
         """(R, C, max_len): a_i, a_{i+1}, ... from each slot to its episode's end, then -1; cached until ``add``."""
         if max_len not in self._action_windows:
-            offs = torch.arange(max_len)
-            slots = (torch.arange(self.capacity)[:, None] + offs) % self.capacity
-            table = self.actions[:, slots]
-            inside = offs[None, None, :] < self.steps_left[:, :, None]
-            self._action_windows[max_len] = torch.where(inside, table, torch.full_like(table, -1))
+            self._action_windows[max_len] = action_windows(self.actions, self.steps_left, max_len, circular=True)
         return self._action_windows[max_len]
 
     def action_onehots(self, max_len: int, n_actions: int) -> torch.Tensor:

@@ -12,6 +12,24 @@ import torch
 from .config import CONTROL_ENV_IDS, Param
 
 
+def action_windows(
+    actions: torch.Tensor, steps_left: torch.Tensor, length: int, circular: bool = False
+) -> torch.Tensor:
+    """a_i … a_{i+length−1} from every index i of every run, −1 from where i's episode ends: (R, N, length).
+
+    ``actions`` and ``steps_left`` are (R, N): the action at each index and the steps from it to its
+    episode's end. ``circular``: the indices wrap around (a ring buffer), else the axis ends there.
+    """
+    offs = torch.arange(length)
+    idx = torch.arange(actions.shape[1])[:, None] + offs
+    if circular:
+        table = actions[:, idx % actions.shape[1]]
+    else:
+        table = torch.cat([actions, torch.full((actions.shape[0], length), -1, dtype=actions.dtype)], 1)[:, idx]
+    inside = offs < steps_left[..., None]
+    return torch.where(inside, table, torch.full_like(table, -1))
+
+
 def time_sum(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Σ_t of x where ``mask``, over the last (time) axis, added in time order.
 

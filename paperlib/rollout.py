@@ -11,21 +11,11 @@ from typing import Callable
 
 import torch
 
-from .envs import Episodes, time_sum
+from .envs import Episodes, action_windows, time_sum
 from .models import MultiStepModel, OneStepModel
 from .rng import RunStreams
 
 PolicyFn = Callable[[torch.Tensor], torch.Tensor]  # states (R, B, d) -> π(·|s) (R, B, A)
-
-
-def action_windows(ep: Episodes, horizon: int) -> torch.Tensor:
-    """a_t…a_{t+horizon−1} for every start t of every run: (R, T_max, horizon), -1 past the episode."""
-    R, T = ep.actions.shape
-    idx = torch.arange(T)[:, None] + torch.arange(horizon)[None, :]  # (T, H)
-    padded = torch.cat([ep.actions, torch.full((R, horizon), -1, dtype=torch.int64)], 1)
-    acts = padded[:, idx]
-    inside = idx[None] < ep.lengths[:, None, None]
-    return torch.where(inside, acts, torch.full_like(acts, -1))
 
 
 @dataclass
@@ -45,7 +35,7 @@ def prediction_errors(model: OneStepModel | MultiStepModel, ep: Episodes, horizo
     """
     R, T = ep.actions.shape
     start = ep.obs[:, :T]  # (R, T, d)
-    acts = action_windows(ep, horizon)
+    acts = action_windows(ep.actions, ep.lengths[:, None] - torch.arange(T), horizon)  # (R, T, H)
     if isinstance(model, OneStepModel):
         pred = model.rollout(start, acts)  # (R, H, T, d), its own output fed back
     else:

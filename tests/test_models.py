@@ -214,3 +214,15 @@ def test_one_step_rollout_of_a_linear_map_is_its_matrix_power():
     out = one.rollout(s, torch.zeros(1, 4, 5, dtype=torch.int64))
     for h in range(1, 6):
         torch.testing.assert_close(out[:, h - 1], s @ torch.linalg.matrix_power(A_MAT, h).T)
+
+
+def test_action_windows_stop_at_the_episode_end_and_wrap_only_in_a_ring():
+    from paperlib.envs import action_windows
+
+    actions = torch.tensor([[0, 1, 2, 3]])
+    two_episodes = torch.tensor([[2, 1, 2, 1]])  # steps left from each index to its episode's end
+    want = [[0, 1], [1, -1], [2, 3], [3, -1]]
+    assert action_windows(actions, two_episodes, 2).tolist() == [want]
+    ring = torch.tensor([[1, 2, 1, 2]])  # a ring buffer: one episode in slots 1-2, one from slot 3 over slot 0
+    assert action_windows(actions, ring, 2, circular=True).tolist() == [[[0, -1], [1, 2], [2, -1], [3, 0]]]
+    assert action_windows(actions, ring, 2).tolist()[0][3] == [3, -1]  # no wrap on an episode's axis
