@@ -267,12 +267,14 @@ class Block:
     """One task of `paperlib sweep`: a run of a notebook on part of a job (some of its runs, one learner).
 
     ``parameters`` override the job's; ``tables`` maps each raw table the run writes to the job's table
-    it is merged into; ``work`` is its share of the job's computation (for the cost estimate).
+    it is merged into; ``work`` is its share of the job's computation (for the cost estimate);
+    ``label`` says in a few characters which part it is (it goes into the task's name).
     """
 
     parameters: Mapping[str, Any]
     tables: Mapping[str, str]
     work: float
+    label: str
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -358,7 +358,8 @@ def _accuracy_blocks(p: AccuracyParams, runs_per_task: int) -> list[Block]:
         tables = {"accuracy.csv": f"accuracy{suffix}.csv", "returns.csv": f"returns{suffix}.csv"}
         for first, count in run_blocks(p.runs, runs_per_task):
             params = dict(target=target, first_run=first, runs=count, compare_targets=False, adam_check_episodes=0)
-            blocks.append(Block(params, tables, work=count * p.episodes * p.max_horizon))
+            label = f"{target}-runs{first}-{first + count - 1}"
+            blocks.append(Block(params, tables, work=count * p.episodes * p.max_horizon, label=label))
     return blocks
 
 

@@ -441,8 +441,10 @@ def _planning_blocks(p: PlanningParams, runs_per_task: int) -> list[Block]:
     for critic, horizons in populations(p.critics, p.horizons):
         learner = {"critics": [critic], "horizons": list(horizons) if critic != "model_free" else list(p.horizons)}
         cost = sum(1 + n if critic in MODEL_CRITICS else 1 for n in horizons)  # rollouts grow with n
+        name = critic if critic == "model_free" else f"{critic}-n{'_'.join(map(str, horizons))}"
         for first, count in run_blocks(p.runs, runs_per_task):
-            blocks.append(Block({**learner, "first_run": first, "runs": count}, tables, count * p.episodes * cost))
+            params = {**learner, "first_run": first, "runs": count}
+            blocks.append(Block(params, tables, count * p.episodes * cost, f"{name}-runs{first}-{first + count - 1}"))
     return blocks
 
 

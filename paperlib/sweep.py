@@ -1,11 +1,12 @@
 """`paperlib sweep`: a preset cut into notebook-run tasks, executed on Dask, merged into the notebooks' own tables.
 
-A *block* task runs a notebook on part of a job (a block of runs of one learner) into its own folder
+A *block* task runs a notebook on part of a job (a block of runs of one population) into its own folder
 ``<base>/sweep/tasks/<name>/``, named from a hash of everything that defines it; the folder appears,
 by one rename, only when the run has finished. A *merge* task concatenates its blocks' raw tables
 into the job's folder (``<base>/<notebook>/<job>/``, where `paperlib reproduce` writes) and runs the
 notebook there with ``from_sweep=True``, which reads them instead of running; a *whole* task runs a
-job that is not split. Run r of a population computes what a solo run with its seed computes
+job that is not split, into the job's folder. A merge or whole task's record (and a copy of its
+executed notebook) is its task folder. Run r of a population computes what a solo run with its seed computes
 (``rng.run_seeds``), so a merged table equals the one of a single process, value for value.
 """
 
@@ -51,30 +52,19 @@ class Task:
     parameters: Mapping[str, Any]  # papermill parameters besides preset and output_dir
     tables: Mapping[str, str] = field(default_factory=dict)  # block: raw table -> the job's merged table
     deps: tuple[str, ...] = ()  # names of the tasks whose results it reads
+    label: str = ""  # a block's short description (``config.Block.label``)
     work: float = 1.0  # its share of the job's computation, for the cost estimate
+
+    def __post_init__(self) -> None:
+        Param("kind", "str", "", KINDS).check(self.kind)
 
     @property
     def name(self) -> str:
-        """``<notebook>.<job>.<what>.<hash>``: the hash covers every field, so different tasks never share it."""
-        payload = json.dumps(
-            {k: v for k, v in asdict(self).items() if k != "work"}, sort_keys=True, default=list
-        ).encode()
+        """``<notebook>.<job>.<label or kind>.<hash>``: the hash covers every field but ``work``, so
+        different tasks never share a name."""
+        payload = json.dumps({k: v for k, v in asdict(self).items() if k != "work"}, sort_keys=True).encode()
         digest = hashlib.sha256(payload).hexdigest()[:12]
-        return ".".join(part for part in (self.notebook, self.job, self.label, digest) if part)
-
-    @property
-    def label(self) -> str:
-        p = self.parameters
-        if self.kind != "block":
-            return self.kind
-        what = []
-        if "critics" in p:
-            critic = p["critics"][0]
-            what.append(critic if critic == "model_free" else f"{critic}-n{'_'.join(map(str, p['horizons']))}")
-        if "target" in p:
-            what.append(p["target"])
-        what.append(f"runs{p['first_run']}-{p['first_run'] + p['runs'] - 1}")
-        return "-".join(what)
+        return ".".join(part for part in (self.notebook, self.job, self.label or self.kind, digest) if part)
 
     def output_dir(self, base: Path) -> Path:
         """Where the notebook of a merge or whole task writes: the job's folder, as `paperlib reproduce`."""
@@ -118,7 +108,7 @@ def _job_tasks(spec: NotebookSpec, preset: str, subdir: str, job: dict, runs_per
         return [Task(spec.name, preset, subdir, "whole", job)]
     resolved = spec.resolve({**job, "preset": preset, "output_dir": "unused"})
     blocks = [
-        Task(spec.name, preset, subdir, "block", {**job, **b.parameters}, dict(b.tables), work=b.work)
+        Task(spec.name, preset, subdir, "block", {**job, **b.parameters}, dict(b.tables), label=b.label, work=b.work)
         for b in spec.blocks(resolved, runs_per_task)
     ]
     merge = Task(spec.name, preset, subdir, "merge", {**job, "from_sweep": True}, deps=tuple(t.name for t in blocks))
