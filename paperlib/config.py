@@ -264,7 +264,7 @@ def run_blocks(runs: int, size: int) -> list[tuple[int, int]]:
 
 @dataclass(frozen=True)
 class Block:
-    """One task of `paperlib sweep`: a run of a notebook on part of a job (some of its runs, one learner).
+    """One task of `paperlib sweep`: a run of a notebook on part of a job (some runs of one population).
 
     ``parameters`` override the job's; ``tables`` maps each raw table the run writes to the job's table
     it is merged into; ``work`` is its share of the job's computation (for the cost estimate);
