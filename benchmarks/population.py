@@ -1,8 +1,11 @@
 """Benchmark: a population of R runs in lockstep against R solo runs, and model-training throughput.
 
 Not a test: it prints ratios measured in this one run. Usage: python benchmarks/population.py
-(make benchmark). The last line reads "population speed-up at R=50: <x>x"; the line before it
-repeats the largest R on one thread, to show how the ratio depends on the cores available.
+(make benchmark). The line "population speed-up at R=50: <x>x" ends the population part (the one
+before it repeats the largest R on one thread, to show how the ratio depends on the cores); the
+last line reads "sliced first layer speed-up at H=30: <x>x": a multi-step training step with the
+heads' first layers cut to the action slots they use (models.default_head_groups) against the dense
+layout.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import torch
 from paperlib.buffers import PopulationBuffer
 from paperlib.config import APPENDIX
 from paperlib.experiments import AccuracyConfig, AccuracyExperiment, run_seeds
-from paperlib.models import MultiStepModel
+from paperlib.models import MultiStepModel, default_head_groups
 from paperlib.rng import RunStreams
 
 
@@ -101,6 +104,29 @@ def training_throughput(runs: int, horizon: int, steps: int, env_id: str = "Cart
     return out
 
 
+def sliced_vs_dense(runs: int, horizon: int, steps: int, env_id: str = "CartPole-v1") -> tuple[float, float]:
+    """Seconds per multi-step training step (appendix sizes, ``runs`` runs, H = ``horizon``) with every
+    head's first layer reading all H action slots (``head_groups=1``, the dense layout) and with the
+    heads in ``models.default_head_groups(horizon)`` groups that read only the slots they use."""
+    hp = APPENDIX[env_id]
+    buffer = _filled_buffer(runs, env_id)
+    out = []
+    for groups in (1, None):
+        streams = RunStreams(run_seeds(0, runs))
+        model = MultiStepModel(
+            streams, buffer.obs_dim, 2, horizon, hp.transition_hidden, hp.transition_lr, 1, hp.transition_batch_size,
+            head_groups=groups,
+        )  # fmt: skip
+        model.refresh_statistics(buffer, 0)
+        w = buffer.sample_windows(streams, ("bench", 0), model.horizons, hp.transition_batch_size, horizon)
+        model.opt.minimise(model.loss(w))
+        start = time.perf_counter()
+        for _ in range(steps):
+            model.opt.minimise(model.loss(w))
+        out.append((time.perf_counter() - start) / steps)
+    return out[0], out[1]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--episodes", type=int, default=3)
@@ -144,6 +170,15 @@ def main() -> None:
             f"speed-up {apart / together:5.1f}x (with {threads} threads: {speedup[last]:.1f}x)"
         )
     print(f"population speed-up at R={last}: {speedup[last]:.1f}x")
+
+    print("\nMulti-step training step, 50 runs, Cart Pole sizes, dense first layer vs groups of heads")
+    ratio = {}
+    for horizon in (10, 30):
+        dense, sliced = sliced_vs_dense(50, horizon, args.throughput_steps)
+        ratio[horizon] = dense / sliced
+        cut = f"{default_head_groups(horizon)} group(s) {sliced * 1e3:7.1f} ms"
+        print(f"  H={horizon:<3} dense {dense * 1e3:7.1f} ms   {cut}   {ratio[horizon]:.2f}x")
+    print(f"sliced first layer speed-up at H=30: {ratio[30]:.2f}x")
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ import torch.nn.functional as F
 
 from .buffers import PopulationBuffer, Windows, encode_actions
 from .config import TARGETS, Param
-from .nets import StackedAdam, StackedMLP, lanewise
+from .nets import AdamGroups, HeadGroups, StackedAdam, StackedMLP, lanewise
 from .rng import RunStreams
 
 
@@ -28,6 +28,14 @@ def fit(model, sample: Callable[[int], Windows]) -> float:
         model.opt.minimise(loss)
         total += float(loss.detach())
     return total / max(model.batches, 1)
+
+
+def default_head_groups(heads: int) -> int:
+    """How many groups of heads a multi-step model's first layer is cut into (nets.HeadGroups; 1: the
+    dense layout). Measured on a training step, 50 runs, Cart Pole sizes, 2 threads (2026-12-15):
+    H = 10: 1 to 5 groups within 4% of each other (10.8-11.7 ms), so dense; H = 20: 41.6 ms dense,
+    35.6 / 32.2 / 34.2 ms in 2 / 3 / 5 groups; H = 30: 5 groups 1.75x faster than dense."""
+    return 1 if heads <= 10 else max(1, round(heads / 6))
 
 
 class TransitionModel:
@@ -59,6 +67,7 @@ class TransitionModel:
         hidden_layers: int = 1,
         low: torch.Tensor | None = None,
         high: torch.Tensor | None = None,
+        head_groups: int | None = None,
     ):
         Param("target", "str", "what the models regress", TARGETS).check(target)
         self.streams, self.name, self.target = streams, name, target
@@ -67,9 +76,13 @@ class TransitionModel:
         self.slots = int(self.horizons.max())
         self.batches, self.batch_size = batches, batch_size
         sizes = [obs_dim + self.slots * n_actions, *([hidden] * hidden_layers), obs_dim]
-        self.net = StackedMLP(streams, name, sizes, heads=len(self.horizons))
-        self.opt = StackedAdam(self.net.parameters(), lr, streams.runs)
         R, H = streams.runs, len(self.horizons)
+        # Drawn dense, then cut into groups of heads that read only the action slots they use
+        # (nets.HeadGroups): the same initial weights whatever the grouping.
+        dense = StackedMLP(streams, name, sizes, heads=H)
+        groups = head_groups if head_groups is not None else default_head_groups(H)
+        self.net = HeadGroups(dense, [obs_dim + int(h) * n_actions for h in self.horizons], groups)
+        self.opt = AdamGroups(self.net, lr, streams.runs)
         self.state_mean, self.state_std = torch.zeros(R, obs_dim), torch.ones(R, obs_dim)
         self.target_mean, self.target_std = torch.zeros(R, H, obs_dim), torch.ones(R, H, obs_dim)
         # Head l sees action slots 0..l−1 only (slots past l are zeroed, whatever they hold).
@@ -81,10 +94,15 @@ class TransitionModel:
         self.updates = 0
 
     # -- the function itself ------------------------------------------------------------------
-    def _inputs(self, start: torch.Tensor, onehots: torch.Tensor) -> torch.Tensor:
-        """start (R, H, B, d) raw, one-hot action slots (R, H, B, slots·A) -> network input."""
+    def _inputs(self, start: torch.Tensor, onehots: torch.Tensor) -> list[torch.Tensor]:
+        """start (R, H, B, d) raw, one-hot action slots (R, H, B, slots·A) -> the input of each group of
+        heads, cut to the slots its heads use: (R, heads of the group, B, its width)."""
         x = (start - self.state_mean[:, None, None]) / self.state_std[:, None, None]
-        return torch.cat([x, onehots * self.slot_mask], -1)
+        d = self.obs_dim
+        return [
+            torch.cat([x[:, a:b], onehots[:, a:b, :, : w - d] * self.slot_mask[a:b, :, : w - d]], -1)
+            for a, b, w in self.net.bounds
+        ]
 
     def _heads(self, start: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """start (R, H, B, d) raw, actions (R, H, B, slots) -> predicted s_{t+l} (R, H, B, d) raw."""
@@ -192,11 +210,24 @@ class MultiStepModel(TransitionModel):
         batch_size: int,
         target: str = "delta",
         name: str = "multi_step",
+        head_groups: int | None = None,
         **bounds,
     ):
         Param("horizon", "int", "number of multi-step functions", minimum=1).check(horizon)
+        heads = range(1, horizon + 1)
         super().__init__(
-            streams, name, obs_dim, n_actions, range(1, horizon + 1), hidden, lr, batches, batch_size, target, **bounds
+            streams,
+            name,
+            obs_dim,
+            n_actions,
+            heads,
+            hidden,
+            lr,
+            batches,
+            batch_size,
+            target,
+            **bounds,
+            head_groups=head_groups,
         )
 
     @property

@@ -81,6 +81,18 @@ class StackedMLP:
     def parameters(self) -> list[torch.Tensor]:
         return [*self.weights, *self.biases]
 
+    def part(self, first: int, stop: int, width: int) -> "StackedMLP":
+        """Heads ``first`` … ``stop − 1`` of every run as a network of their own, their first layer cut
+        to its first ``width`` inputs (copies of these weights, so trained alone they equal them here)."""
+        part = StackedMLP.__new__(StackedMLP)
+        part.runs, part.heads, part.sizes = self.runs, stop - first, (width, *self.sizes[1:])
+        cut = [p.detach().view(self.runs, self.heads, *p.shape[1:])[:, first:stop] for p in self.parameters()]
+        cut[0] = cut[0][:, :, :width]
+        tensors = [c.reshape(-1, *c.shape[2:]).clone().requires_grad_() for c in cut]
+        n = len(self.weights)
+        part.weights, part.biases = tensors[:n], tensors[n:]
+        return part
+
     def __call__(self, x: torch.Tensor, head: int | None = None) -> torch.Tensor:
         """x (runs, heads, batch, in) -> (runs, heads, batch, out); with ``head`` = l, x is
         (runs, 1, batch, in) and only network l of each run is evaluated (a view of its weights)."""
@@ -107,6 +119,56 @@ class StackedMLP:
 
     def copy_from(self, other: "StackedMLP") -> None:
         self.load_state_dict(other.state_dict())
+
+
+class HeadGroups:
+    """The heads of a StackedMLP in groups of consecutive heads, each group a network whose first layer
+    reads only the input columns its heads can use: head l of the multi-step model sees l action
+    slots, and the dense layout multiplies every head by all of them, zeros included.
+
+    ``widths[h]`` is the number of leading input columns head h uses (non-decreasing in h). Called
+    with one input per group (``(runs, heads of the group, batch, its width)``), or with one head's
+    full-width input and ``head``; the outputs are the dense network's, to rounding.
+    """
+
+    def __init__(self, dense: StackedMLP, widths: Sequence[int], groups: int):
+        if not 1 <= groups <= dense.heads or list(widths) != sorted(widths) or len(widths) != dense.heads:
+            raise ValueError(
+                f"parameter 'groups' = {groups} is not allowed: expected 1 … {dense.heads} groups of heads "
+                f"with non-decreasing widths, one per head"
+            )
+        edges = [round(g * dense.heads / groups) for g in range(groups + 1)]
+        self.bounds = [(a, b, int(widths[b - 1])) for a, b in zip(edges[:-1], edges[1:])]
+        self.nets = [dense.part(a, b, w) for a, b, w in self.bounds]
+        self.runs, self.heads = dense.runs, dense.heads
+
+    def parameters(self) -> list[torch.Tensor]:
+        return [p for net in self.nets for p in net.parameters()]
+
+    def __call__(self, xs: Sequence[torch.Tensor] | torch.Tensor, head: int | None = None) -> torch.Tensor:
+        if head is not None:
+            g = next(g for g, (a, b, _) in enumerate(self.bounds) if a <= head < b)
+            a, _, w = self.bounds[g]
+            return self.nets[g](xs[..., :w], head=head - a)
+        return torch.cat([net(x) for net, x in zip(self.nets, xs)], 1)
+
+
+class AdamGroups:
+    """One StackedAdam per group of a HeadGroups (each group has its own rows), stepped together."""
+
+    def __init__(self, nets: HeadGroups, lr: float | Sequence[float], runs: int):
+        self.opts = [StackedAdam(net.parameters(), lr, runs) for net in nets.nets]
+
+    def share_step_count(self) -> None:
+        for opt in self.opts:
+            opt.share_step_count()
+
+    def minimise(self, loss: torch.Tensor) -> None:
+        for opt in self.opts:
+            opt.zero_grad()
+        loss.backward()
+        for opt in self.opts:
+            opt.step()
 
 
 class StackedAdam:

@@ -75,12 +75,18 @@ def test_training_inputs_show_head_l_only_its_first_l_actions():
     buffer = PopulationBuffer(2, 300, 2)
     for e in range(3):
         buffer.add(linear_episodes(2, 40, seed=e))
-    model = MultiStepModel(RunStreams([0, 1]), 2, 2, horizon=6, hidden=8, lr=1e-3, batches=1, batch_size=16)
+    model = MultiStepModel(
+        RunStreams([0, 1]), 2, 2, horizon=6, hidden=8, lr=1e-3, batches=1, batch_size=16, head_groups=3
+    )
     for e in range(3):  # the buffer's table must follow each new episode
         w = buffer.sample_windows(model.streams, ("test", e), model.horizons, 16, model.slots)
         x = (w.start - model.state_mean[:, None, None]) / model.state_std[:, None, None]
         cut = torch.cat([x, encode_actions(w.actions, 2)], -1)  # slots ≥ l are -1: no action
-        assert torch.equal(model._inputs(w.start, w.action_onehots(2)), cut)
+        inputs = model._inputs(w.start, w.action_onehots(2))  # one per group of heads, cut to its width
+        assert [b for _, b, _ in model.net.bounds][-1] == 6 and len(inputs) == len(model.net.bounds) > 1
+        for x_g, (a, b, width) in zip(inputs, model.net.bounds):
+            assert torch.equal(x_g, cut[:, a:b, :, :width])
+            assert not cut[:, a:b, :, width:].any()  # what the cut drops is slots its heads never see
         assert not torch.equal(w.action_onehots(2), encode_actions(w.actions, 2))  # the mask did the cutting
         buffer.add(linear_episodes(2, 40, seed=10 + e))
 
@@ -226,3 +232,35 @@ def test_action_windows_stop_at_the_episode_end_and_wrap_only_in_a_ring():
     ring = torch.tensor([[1, 2, 1, 2]])  # a ring buffer: one episode in slots 1-2, one from slot 3 over slot 0
     assert action_windows(actions, ring, 2, circular=True).tolist() == [[[0, -1], [1, 2], [2, -1], [3, 0]]]
     assert action_windows(actions, ring, 2).tolist()[0][3] == [3, -1]  # no wrap on an episode's axis
+
+
+def test_sliced_first_layer_equals_the_dense_one():
+    """Groups of heads whose first layer reads only their live action slots (nets.HeadGroups) compute
+    the dense layout's loss and gradients, and train to the same predictions."""
+    buffer = PopulationBuffer(3, 300, 2)
+    for e in range(3):
+        buffer.add(linear_episodes(3, 40, seed=e))
+    streams = RunStreams([4, 5, 6])
+    dense, sliced = (
+        MultiStepModel(streams, 2, 2, horizon=12, hidden=16, lr=1e-2, batches=1, batch_size=32, head_groups=g)
+        for g in (1, 4)
+    )
+    assert len(dense.net.bounds) == 1 and len(sliced.net.bounds) == 4
+    w = buffer.sample_windows(streams, ("test", 0), dense.horizons, 32, dense.slots)
+    loss_d, loss_s = dense.loss(w), sliced.loss(w)
+    torch.testing.assert_close(loss_s, loss_d, rtol=1e-6, atol=0)
+    loss_d.backward()
+    loss_s.backward()
+    first = dense.net.nets[0].weights[0].grad.view(3, 12, -1, 16)
+    for net, (a, b, width) in zip(sliced.net.nets, sliced.net.bounds):
+        torch.testing.assert_close(net.weights[0].grad.view(3, b - a, width, 16), first[:, a:b, :width])
+        assert not first[:, a:b, width:].any()  # the dense layer's cut-away weights get no gradient
+        for p_s, p_d in zip(net.parameters()[1:], dense.net.nets[0].parameters()[1:]):
+            per = p_d.shape[0] // 3
+            dense_rows = p_d.grad.view(3, per, *p_d.shape[1:])[:, a:b].reshape(-1, *p_d.shape[1:])
+            torch.testing.assert_close(p_s.grad, dense_rows)
+    for model in (dense, sliced):
+        for step in range(5):
+            model.opt.minimise(model.loss(buffer.sample_windows(streams, ("fit", step), model.horizons, 32, 12)))
+    start, actions = w.start[:, 0], w.actions[:, -1]
+    torch.testing.assert_close(sliced.predict(start, actions), dense.predict(start, actions), rtol=1e-5, atol=1e-6)

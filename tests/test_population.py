@@ -120,3 +120,15 @@ def test_time_sums_do_not_depend_on_padding():
     wider_mask = torch.cat([mask, torch.zeros(3, 90, dtype=torch.bool)], 1)
     assert torch.equal(time_sum(x, mask), time_sum(wider, wider_mask))
     assert torch.allclose(time_sum(x, mask), (x * mask).sum(1))
+
+
+def test_a_sliced_multi_step_model_is_per_run_too():
+    """With its heads in groups (H = 12: two groups), run r still equals a solo run bit for bit."""
+    cfg = AccuracyConfig(env_id="CartPole-v1", runs=3, episodes=2, max_horizon=12)
+    pop, solo = AccuracyExperiment(cfg, seeds=[11, 22, 33]), AccuracyExperiment(replace(cfg, runs=1), seeds=[22])
+    assert len(pop.models["multi_step"].net.bounds) == 2
+    for _ in range(2):
+        rp, rs = pop.step(), solo.step()
+    assert torch.equal(rp.measured["multi_step"].mse[1], rs.measured["multi_step"].mse[0])
+    for p, s in zip(pop.models["multi_step"].net.parameters(), solo.models["multi_step"].net.parameters()):
+        assert torch.equal(_slice(p, 1, 3), s)
