@@ -21,7 +21,6 @@ from .planning_experiment import (
     TUNING_HORIZON,
     TUNING_RUNS_PER_LR,
 )
-from .sweep import DEFAULT_RETRIES, DEFAULT_RUNS_PER_TASK
 
 
 def cmd_list(_: argparse.Namespace) -> int:
@@ -242,8 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_rep.set_defaults(func=cmd_reproduce)
     p_sw = sub.add_parser(
         "sweep",
-        help="a preset cut into tasks (blocks of runs, one learner each) on Dask; resumable",
-        description="Run a preset as tasks on Dask: each block of runs of each learner is a papermill run "
+        help="a preset cut into tasks (blocks of runs of one population each) on Dask; resumable",
+        description="Run a preset as tasks on Dask: each block of runs of each population is a papermill run "
         "in its own folder under <output-dir>/<preset>/sweep/tasks/, merged into the notebooks' own tables "
         "(the same numbers as one process). Run the same command again to resume.",
     )
@@ -255,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_sw.add_argument(
         "--runs-per-task",
         type=_positive,
-        default=DEFAULT_RUNS_PER_TASK,
+        default=sweep.DEFAULT_RUNS_PER_TASK,
         help="runs in one block task (default %(default)s)",
     )
     p_sw.add_argument("--output-dir", help="root of the results (default: outputs/)")
@@ -270,7 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_sw.add_argument(
         "--retries",
         type=int,
-        default=DEFAULT_RETRIES,
+        default=sweep.DEFAULT_RETRIES,
         help="attempts after the first of a failing task (default %(default)s)",
     )
     p_sw.add_argument(

@@ -215,20 +215,8 @@ class MultiStepModel(TransitionModel):
     ):
         Param("horizon", "int", "number of multi-step functions", minimum=1).check(horizon)
         heads = range(1, horizon + 1)
-        super().__init__(
-            streams,
-            name,
-            obs_dim,
-            n_actions,
-            heads,
-            hidden,
-            lr,
-            batches,
-            batch_size,
-            target,
-            **bounds,
-            head_groups=head_groups,
-        )
+        common = dict(target=target, head_groups=head_groups, **bounds)
+        super().__init__(streams, name, obs_dim, n_actions, heads, hidden, lr, batches, batch_size, **common)
 
     @property
     def horizon(self) -> int:

@@ -204,18 +204,14 @@ def merge_tables(spec: NotebookSpec, task: Task, base: Path) -> list[Path]:
             parts.setdefault(merged, []).append((written, task_dir(base, dep) / written))
     out, paths = task.output_dir(base), []
     for merged, files in parts.items():
-        table = pd.concat([read_table(path) for _, path in files], ignore_index=True)
+        # pandas >= 3 reads back exactly the floats to_csv wrote, so the merge changes no value
+        table = pd.concat([pd.read_csv(path) for _, path in files], ignore_index=True)
         order = spec.table_order.get(files[0][0])
         seconds = sum(float(read_meta(path).get("seconds", 0.0)) for _, path in files)
         extra = {"seconds": seconds} if any("seconds" in read_meta(path) for _, path in files) else {}
         params = dict(task.parameters, preset=task.preset)
         paths.append(save_csv(order(table) if order else table, out / merged, params, blocks=list(task.deps), **extra))
     return paths
-
-
-def read_table(path: Path) -> pd.DataFrame:
-    """A raw table as written: pandas >= 3 reads back exactly the floats ``to_csv`` wrote."""
-    return pd.read_csv(path)
 
 
 # --------------------------------------------------------------------------------------------
