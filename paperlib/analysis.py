@@ -113,8 +113,9 @@ def final_performance(returns: pd.DataFrame, last: int = 50) -> pd.DataFrame:
 
 
 def planning_auc(returns: pd.DataFrame) -> pd.DataFrame:
-    """The paper's "area under the curve" of returns: per (env, critic, horizon, run), the mean over episodes."""
-    keys = ["env_id", "critic", "horizon", "run"]
+    """The paper's "area under the curve" of returns: per (env, critic, horizon, run), the mean over episodes
+    (with the run's critic step size where the returns record it)."""
+    keys = ["env_id", "critic", "horizon", "run"] + (["critic_lr"] if "critic_lr" in returns else [])
     return returns.groupby(keys, as_index=False)["return"].mean().rename(columns={"return": "auc"})
 
 

@@ -25,6 +25,7 @@ from .breakout import (
     split_episodes,
 )
 from .breakout_objects import position_errors
+from .claims import TRAINED, trained_table
 from .config import (
     ATARI_APPENDIX,
     DEVICES,
@@ -359,17 +360,21 @@ def evaluate(
     return pd.concat(rows, ignore_index=True)
 
 
-METRICS = ("mse", "paddle_error", "ball_error", "ball_found_rate")  # the per-episode columns of episode_errors
+# The per-episode columns of episode_errors.
+METRICS = ("mse", "paddle_error", "ball_error", "ball_found_rate", "ball_shown_rate")
 
 
 def episode_errors(samples: pd.DataFrame) -> pd.DataFrame:
     """Per seed, held-out episode, model and horizon, over the episode's start states: the mean pixel
-    error, the mean paddle error, the fraction of the true frames showing a ball in which the
-    prediction shows it too (``ball_found_rate``), and the mean ball error where it does. Start states
-    of one episode share its frames, so the claims resample episodes, not start states."""
+    error, the mean paddle error, of the true frames showing a ball the fraction whose prediction puts
+    it within ``breakout_objects.FOUND_WITHIN`` pixels (``ball_found_rate``) or shows one anywhere
+    (``ball_shown_rate``), and the mean ball error where both show one. Start states of one episode
+    share its frames, so the claims resample episodes, not start states."""
     g = samples.groupby(["seed", "episode", "model", "horizon"])
     out = g[["mse", "paddle_error", "ball_error"]].mean()
-    out["ball_found_rate"] = g["ball_found"].sum() / g["ball_in_true"].sum().replace(0, np.nan)
+    balls = g["ball_in_true"].sum().replace(0, np.nan)
+    out["ball_found_rate"] = g["ball_found"].sum() / balls
+    out["ball_shown_rate"] = g["ball_shown"].sum() / balls
     return out.reset_index()
 
 
@@ -425,22 +430,6 @@ def training_summary(results: Mapping[str, TrainResult]) -> pd.DataFrame:
                 }
             )
     return pd.DataFrame(rows)
-
-
-TRAINED = 0.5  # a model is trained when its held-out error at h = 1 is at most half of copying the last frame
-
-
-def trained_table(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Per model and seed: held-out error at h = 1 (mean over episodes) over copying the last frame's,
-    and whether it reaches ``TRAINED`` (at most half of it)."""
-    at1 = episodes[episodes["horizon"] == 1].groupby(["seed", "model"])["mse"].mean().unstack()
-    rows = [
-        {"model": kind, "seed": seed, "h1_vs_copy_last": at1.loc[seed, kind] / at1.loc[seed, REFERENCE]}
-        for kind in MODELS
-        for seed in at1.index
-    ]
-    out = pd.DataFrame(rows)
-    return out.assign(trained=out["h1_vs_copy_last"] <= TRAINED)
 
 
 def trained_check(episodes: pd.DataFrame) -> str:
@@ -670,7 +659,7 @@ SPEC = NotebookSpec(
         "quick": dict(
             _SHARED,
             episodes=10,
-            test_episodes=4,
+            test_episodes=8,
             max_episode_steps=2000,
             frame_size="64x64",
             grayscale=True,
@@ -682,9 +671,9 @@ SPEC = NotebookSpec(
             final_conv_size=8,
             batch_size=1,
             lr=1e-3,
-            train_steps=2000,
+            train_steps=4000,
             seeds=3,
-            eval_starts=400,
+            eval_starts=800,
             random_episodes=10,
         ),
         "paper": dict(

@@ -18,7 +18,12 @@ PADDLE_ROWS = (189, 193)  # [first, last + 1)
 BALL_ROWS = (94, 188)
 PLAY_COLUMNS = (8, 152)
 BALL_PIXEL, BALL_SHAPE = 110 / 255, (4, 2)  # grey level; rows × columns
-FOUND = 0.5  # the ball is found where a blob holds at least half the ball's light
+FOUND = 0.5  # the ball is shown where a blob holds at least half the ball's light
+# A predicted ball counts as found only this close to the true ball's centre (native pixels): one ball
+# height. Stated before any model was scored against it. The ball moves 5 pixels or more in 99% of
+# steps in flight (median 9; over 3 steps median 25, 5% quantile 14: measured on 3 episodes of the
+# controller), so copying the last frame does not find a moving ball.
+FOUND_WITHIN = 4.0
 
 
 def ram_positions(objects: np.ndarray) -> pd.DataFrame:
@@ -93,18 +98,20 @@ def position_errors(predicted: np.ndarray, true: np.ndarray) -> pd.DataFrame:
     """Per frame: how far the predicted frame puts the paddle and the ball from where the true frame
     has them (native pixels; the same locator on both, so a perfect prediction scores zero).
 
-    ``paddle_error`` = |Δ column|; ``ball_error`` = Euclidean distance, NaN unless the ball is found
-    in both frames; ``ball_in_true`` and ``ball_found`` say whether the true frame shows a ball in the
-    searched rows and whether the prediction shows one too.
+    ``paddle_error`` = |Δ column|; ``ball_error`` = Euclidean distance, NaN unless both frames show a
+    ball; ``ball_in_true``: the true frame shows a ball in the searched rows; ``ball_shown``: so does the
+    prediction, anywhere; ``ball_found``: the prediction's ball lies within ``FOUND_WITHIN`` pixels of
+    the true one.
     """
     p, t = locate(predicted), locate(true)
     both = p["ball_found"] & t["ball_found"]
-    dist = np.hypot(p["ball_x"] - t["ball_x"], p["ball_y"] - t["ball_y"])
+    dist = np.hypot(p["ball_x"] - t["ball_x"], p["ball_y"] - t["ball_y"]).where(both)
     return pd.DataFrame(
         {
             "paddle_error": (p["paddle_x"] - t["paddle_x"]).abs().astype(np.float64),
             "ball_in_true": t["ball_found"],
-            "ball_found": both,
-            "ball_error": dist.where(both),
+            "ball_shown": both,
+            "ball_found": both & (dist <= FOUND_WITHIN),
+            "ball_error": dist,
         }
     )

@@ -1,16 +1,29 @@
-"""The paper's claims as data: one statistic per unit, a bootstrap interval, a rule fixed before any data.
+"""The paper's claims as data: one statistic per unit, an interval, a rule fixed before any data.
 
 Each ``Claim`` names the sentence of the paper it tests, the notebook and scope it reads, the
-statistic computed once per independent unit (a run, a held-out episode), the paper's direction and
-the decision rule. ``evaluate`` turns a notebook's per-unit summaries into one row per (claim,
-domain) with the same columns for every notebook, and ``format_claims`` prints them.
+statistic computed once per independent unit (a run; a training seed × held-out episode), the
+paper's direction and the decision rule. ``evaluate`` turns a notebook's per-unit summaries into
+one row per (claim, domain) with the same columns for every notebook, and ``format_claims`` prints them.
 
-Decision rule ("bootstrap"): the 95% BCa bootstrap interval over units of the statistic's mean
-(``paperlib.stats.bootstrap_ci``; Bonferroni-widened where the statistic picks the best of k
-horizons from the same data). The claim *holds* when the interval lies on the paper's side of the
-threshold (zero), is *contradicted* when it lies on the other side, and is *undecided* when it
-contains the threshold. Fewer than ``MIN_UNITS`` units: *not testable*. Rule "exact" (the theory
+Decision rule ("bootstrap"): a 95% interval of the statistic; the claim *holds* when it lies on the
+paper's side of the threshold (zero), is *contradicted* when it lies on the other side, and is
+*undecided* when it contains the threshold. Each row records its interval method:
+
+* ``Sample`` — the mean over units of a per-unit value: the studentized bootstrap
+  (``stats.studentized_bounds``), chosen because it covers at 4, 10 and 50 units where BCa does not.
+* ``BestOf`` — the best of one set of learners against the best of another (max over a of E[a]
+  minus max over b of E[b]), units paired: an intersection–union construction from studentized
+  bounds of paired differences. It holds only if the chosen best a beats *every* b (lower bounds
+  at level 1 − 0.05/|A|: the choice of a among |A| is corrected), and is contradicted only if one b
+  beats every a (upper bounds at 1 − 0.05/|B|). The estimate is a difference of means, never a mean
+  of per-unit minima, whose expectation leans below zero.
+* ``Crossed`` — units are (training seed, held-out episode) pairs of a crossed design: the
+  two-factor studentized bootstrap over seeds and episodes (``stats.crossed_bounds``).
+
+*Not testable*: fewer than ``MIN_UNITS`` units, a statistic equal on every unit (no spread to
+estimate), or a gate the claim names (Breakout: both models trained). Rule "exact" (the theory
 notebook's exact arithmetic): the largest (or smallest) value over the units against a tolerance.
+The rules these replaced, and their verdicts, are in ``paperlib.previous_rules``.
 """
 
 from __future__ import annotations
@@ -20,11 +33,10 @@ from typing import Callable, Mapping
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sps
 
-from .stats import LEVEL, bootstrap_ci, seed_of
+from .stats import LEVEL, RESAMPLES, crossed_bounds, resample_counts, seed_of, studentized_bounds
 
-MIN_UNITS = 3  # a bootstrap over fewer units is not an interval estimate
+MIN_UNITS = 3  # fewer units give no interval estimate
 VERDICTS = ("holds", "undecided", "contradicted", "not testable", "missing")
 COLUMNS = [
     "notebook",
@@ -37,6 +49,7 @@ COLUMNS = [
     "direction",
     "threshold",
     "rule",
+    "method",
     "level",
     "estimate",
     "low",
@@ -50,19 +63,124 @@ COLUMNS = [
 ]
 SCOPES = ("all episodes", "second half")  # 01_accuracy: the paper's AUC, and the episodes after the midpoint
 SHORT_OVER = 4  # Acrobot's "short horizons": 2 <= h <= H // SHORT_OVER
-SMALL_PLANNING_HORIZON = 3  # Acrobot's "small values of horizon" in planning: n <= 3
+SMALL_PLANNING_HORIZON = 3  # "small values of horizon" in planning: n <= 3
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A claim row's estimate and interval, the level of its bounds, its unit count and method."""
+
+    estimate: float
+    low: float
+    high: float
+    level: float
+    units: int
+    method: str
+    detail: str = ""
 
 
 @dataclass(frozen=True)
 class Sample:
-    """One domain's evidence for a claim: the statistic's value per unit, and how it was chosen."""
+    """The statistic's value per unit; the estimate is their mean (studentized bootstrap)."""
 
     values: np.ndarray
     detail: str = ""
-    comparisons: int = 1  # the statistic is the best of this many candidates: Bonferroni over them
+
+    def interval(self, seed: int, resamples: int = RESAMPLES) -> Interval | str:
+        v = np.asarray(self.values, dtype=float)
+        v = v[np.isfinite(v)]
+        if len(v) < MIN_UNITS:
+            return f"{len(v)} units: needs {MIN_UNITS}"
+        if np.all(v == v[0]):
+            return "every unit has the same value: no spread to estimate"
+        low, high = studentized_bounds(v[:, None], resample_counts(len(v), resamples, seed), LEVEL)
+        return Interval(float(v.mean()), float(low[0]), float(high[0]), LEVEL, len(v), "studentized bootstrap")
+
+
+@dataclass(frozen=True)
+class BestOf:
+    """max over a of E[a] − max over b of E[b], per-unit values paired by unit (runs with the same seed).
+
+    Holds only if the best a (chosen on the data: level 1 − α/|A|) is above every b; contradicted
+    only if the best b (level 1 − α/|B|) is above every a. A single a against a single b is a plain
+    paired difference.
+    """
+
+    a: Mapping[str, np.ndarray]
+    b: Mapping[str, np.ndarray]
+    detail: str = ""
+
+    def interval(self, seed: int, resamples: int = RESAMPLES) -> Interval | str:
+        if not self.a or not self.b:
+            return "no learner to compare"
+        x = np.column_stack([np.asarray(v, dtype=float) for v in (*self.a.values(), *self.b.values())])
+        x = x[np.isfinite(x).all(1)]  # units (runs) present in every learner
+        if len(x) < MIN_UNITS:
+            return f"{len(x)} paired units: needs {MIN_UNITS}"
+        k = len(self.a)
+        xa, xb = x[:, :k], x[:, k:]
+        ia, ib = int(xa.mean(0).argmax()), int(xb.mean(0).argmax())
+        if np.all(xa[:, ia] - xb[:, ib] == xa[0, ia] - xb[0, ib]):
+            return "the compared difference is the same on every unit: no spread to estimate"
+        counts = resample_counts(len(x), resamples, seed)
+        level_a, level_b = 1 - (1 - LEVEL) / k, 1 - (1 - LEVEL) / xb.shape[1]
+        low, _ = studentized_bounds(xa[:, [ia]] - xb, counts, level_a)
+        _, high = studentized_bounds(xa - xb[:, [ib]], counts, level_b)
+        names_a, names_b = list(self.a), list(self.b)
+        pairs = k * xb.shape[1]
+        method = "studentized bootstrap" if pairs == 1 else "intersection-union of studentized bootstrap bounds"
+        levels = "" if pairs == 1 else f"; bounds at {level_a:.4g} (low) and {level_b:.4g} (high)"
+        where = f"best {names_a[ia]} of {names_a}" if k > 1 else names_a[0]
+        against = f"best {names_b[ib]} of {names_b}" if xb.shape[1] > 1 else names_b[0]
+        detail = "; ".join(d for d in (self.detail, f"{where} vs {against}{levels}") if d)
+        est = float(xa[:, ia].mean() - xb[:, ib].mean())
+        return Interval(est, float(low.min()), float(high.max()), level_a, len(x), method, detail)
+
+
+@dataclass(frozen=True)
+class Crossed:
+    """The statistic per (training seed, held-out episode) of a crossed design: (seeds, episodes)."""
+
+    values: np.ndarray
+    detail: str = ""
+    blocked: str = ""  # a gate that failed: why the claim is not testable
+
+    def interval(self, seed: int, resamples: int = RESAMPLES) -> Interval | str:
+        if self.blocked:
+            return self.blocked
+        y = np.asarray(self.values, dtype=float)
+        y = y[:, np.isfinite(y).all(0)] if y.size else y.reshape(0, 0)  # episodes scored for every seed
+        if y.shape[0] < 1 or y.shape[1] < MIN_UNITS:
+            return f"{y.shape[0]} seeds x {y.shape[1]} episodes: needs {MIN_UNITS} episodes"
+        if np.all(y == y.flat[0]):
+            return "every unit has the same value: no spread to estimate"
+        if y.shape[0] == 1:  # one seed's models: its held-out episodes are the units
+            low, high = studentized_bounds(y[0][:, None], resample_counts(y.shape[1], resamples, seed), LEVEL)
+            method = "studentized bootstrap over episodes (one seed)"
+            return Interval(float(y.mean()), float(low[0]), float(high[0]), LEVEL, y.size, method, self.detail)
+        est, low, high = crossed_bounds(y, LEVEL, seed, resamples)
+        if np.isnan(low) or np.isnan(high):
+            return "no spread between seeds or episodes to estimate"
+        method = "two-factor studentized bootstrap (seeds x episodes)"
+        detail = "; ".join(d for d in (self.detail, f"{y.shape[0]} seeds x {y.shape[1]} episodes") if d)
+        return Interval(est, low, high, LEVEL, y.size, method, detail)
 
 
 Tables = Mapping[str, pd.DataFrame]
+
+
+class _Summaries(dict):
+    """The summaries one ``evaluate`` reads, with what several of its claims derive from them made once."""
+
+    def derived(self, name: str, make: Callable[[], object]) -> object:
+        cache = self.__dict__.setdefault("_derived", {})
+        if name not in cache:
+            cache[name] = make()
+        return cache[name]
+
+
+def _derived(t: Tables, name: str, make: Callable[[], object]):
+    return t.derived(name, make) if isinstance(t, _Summaries) else make()
 
 
 @dataclass(frozen=True)
@@ -74,28 +192,25 @@ class Claim:
     statistic: str  # computed once per unit
     unit: str  # what the interval resamples
     direction: str  # ">" or "<": the side of ``threshold`` the paper's claim puts the statistic on
-    measure: Callable[[Tables], dict[str, Sample]] = field(repr=False)
+    measure: Callable[[Tables], dict[str, Sample | BestOf | Crossed]] = field(repr=False)
     reads: tuple[str, ...] = ()  # the summary tables ``measure`` reads
     scope: str = "all episodes"
     rule: str = "bootstrap"  # or "exact"
     threshold: float = 0.0
     why: str = ""  # why this statistic, scope or range
 
-    def evaluate(self, tables: Tables) -> pd.DataFrame:
+    def evaluate(self, tables: Tables, resamples: int = RESAMPLES) -> pd.DataFrame:
         """One row per domain; one row with verdict "missing" if a table it reads is absent."""
         absent = [name for name in self.reads if name not in tables]
         if absent:
-            row = {c: np.nan for c in COLUMNS} | self._row("", Sample(np.array([])))
-            rows = [{**row, "verdict": "missing", "detail": f"no results: {', '.join(absent)}"}]
+            row = {c: np.nan for c in COLUMNS} | self._base("", f"no results: {', '.join(absent)}")
+            rows = [{**row, "verdict": "missing", "holds": False, "runs": 0}]
         else:
-            rows = [self._row(env_id, sample) for env_id, sample in self.measure(tables).items()]
+            rows = [self._row(env_id, ev, resamples) for env_id, ev in self.measure(tables).items()]
         return pd.DataFrame(rows, columns=COLUMNS)
 
-    def _row(self, env_id: str, s: Sample) -> dict:
-        v = np.asarray(s.values, dtype=float)
-        # An exact check counts an infinite value (e.g. no fixed point) against the claim.
-        v = v[~np.isnan(v)] if self.rule == "exact" else v[np.isfinite(v)]
-        base = {
+    def _base(self, env_id: str, detail: str) -> dict:
+        return {
             "notebook": self.notebook,
             "claim_id": self.claim_id,
             "env_id": env_id,
@@ -106,53 +221,56 @@ class Claim:
             "direction": self.direction,
             "threshold": self.threshold,
             "rule": self.rule,
-            "runs": len(v),
-            "detail": s.detail,
+            "detail": detail,
             "why": self.why,
             "paper": self.paper,
         }
+
+    def _row(self, env_id: str, ev, resamples: int) -> dict:
+        nan = {"level": np.nan, "estimate": np.nan, "low": np.nan, "high": np.nan}
         if self.rule == "exact":
+            v = np.asarray(ev.values, dtype=float)
+            v = v[~np.isnan(v)]  # an exact check counts an infinite value (e.g. no fixed point) against the claim
+            base = {**self._base(env_id, ev.detail), "method": "exact", "runs": len(v)}
             if len(v) == 0:
-                return {
-                    **base,
-                    "level": np.nan,
-                    "estimate": np.nan,
-                    "low": np.nan,
-                    "high": np.nan,
-                    "verdict": "not testable",
-                    "holds": False,
-                }
+                return {**base, **nan, "verdict": "not testable", "holds": False}
             est = float(v.max() if self.direction == "<" else v.min())
             ok = est < self.threshold if self.direction == "<" else est > self.threshold
+            verdict = "holds" if ok else "contradicted"
+            return {**base, "level": np.nan, "estimate": est, "low": est, "high": est, "verdict": verdict, "holds": ok}
+        res = ev.interval(seed_of(self.claim_id, env_id), resamples)
+        if isinstance(res, str):
+            detail = "; ".join(d for d in (ev.detail, res) if d)
             return {
-                **base,
-                "level": np.nan,
-                "estimate": est,
-                "low": est,
-                "high": est,
-                "verdict": "holds" if ok else "contradicted",
-                "holds": bool(ok),
+                **self._base(env_id, detail),
+                **nan,
+                "method": "",
+                "runs": _units(ev),
+                "verdict": "not testable",
+                "holds": False,
             }
-        level = 1 - (1 - LEVEL) / s.comparisons
-        est, low, high = bootstrap_ci(v, level=level, seed=seed_of(self.claim_id, env_id))
-        if len(v) < MIN_UNITS:
-            low = high = np.nan
-        verdict = decide(low, high, self.direction, self.threshold, len(v))
+        verdict = decide(res.low, res.high, self.direction, self.threshold)
         return {
-            **base,
-            "level": level,
-            "estimate": est,
-            "low": low,
-            "high": high,
+            **self._base(env_id, res.detail or ev.detail),
+            "method": res.method,
+            "level": res.level,
+            "estimate": res.estimate,
+            "low": res.low,
+            "high": res.high,
+            "runs": res.units,
             "verdict": verdict,
             "holds": verdict == "holds",
         }
 
 
-def decide(low: float, high: float, direction: str, threshold: float, units: int) -> str:
-    """The rule: holds when the interval lies on the paper's side of the threshold."""
-    if units < MIN_UNITS or not (np.isfinite(low) and np.isfinite(high)):
-        return "not testable"
+def _units(ev) -> int:
+    v = np.asarray(ev.values if not isinstance(ev, BestOf) else next(iter(ev.a.values()), []), dtype=float)
+    return int(np.isfinite(v).sum())
+
+
+def decide(low: float, high: float, direction: str, threshold: float) -> str:
+    """The rule: holds when the interval lies on the paper's side of the threshold (an infinite bound
+    is on neither side)."""
     above, below = low > threshold, high < threshold
     if direction == ">":
         return "holds" if above else "contradicted" if below else "undecided"
@@ -438,77 +556,127 @@ ACCURACY = _accuracy("all episodes") + _accuracy("second half")
 
 # --------------------------------------------------------------------------------------------
 # 02_planning: per-run return AUC ("auc_runs": env_id, critic, horizon, run, auc; model_free at horizon 0).
+# Runs are paired: run r has the same seed in every learner.
 # --------------------------------------------------------------------------------------------
-def _planning_tables(auc: pd.DataFrame):
-    for env_id, a in auc.groupby("env_id"):
-        table = a.pivot_table(index="run", columns=["critic", "horizon"], values="auc")
-        hs = {c: sorted(h for cc, h in table.columns if cc == c) for c in {c for c, _ in table.columns}}
-        yield env_id, table, hs
+@dataclass(frozen=True)
+class Learners:
+    """One domain's per-run AUC of every learner (critic, n), as columns of runs."""
+
+    table: pd.DataFrame  # index run, columns (critic, horizon)
+
+    def horizons(self, critic: str) -> list[int]:
+        return sorted(h for c, h in self.table.columns if c == critic)
+
+    def has(self, *critics: str) -> bool:
+        return all(self.horizons(c) for c in critics)
+
+    def runs(self, critic: str, n: int) -> np.ndarray:
+        return self.table[(critic, n)].to_numpy(dtype=float)
+
+    def by_n(self, critic: str, horizons: list[int], name: str) -> dict[str, np.ndarray]:
+        return {f"{name} n={n}": self.runs(critic, n) for n in horizons}
+
+    def model_free(self) -> dict[str, np.ndarray]:
+        """Every model-free learner: TD(0) and the n-step return at each of its horizons."""
+        return {
+            "TD(0)": self.runs("model_free", 0),
+            **self.by_n("model_free_nstep", self.horizons("model_free_nstep"), "n-step"),
+        }
 
 
-def _multi_vs_model_free(t: Tables) -> dict[str, Sample]:
+def planning_learners(auc: pd.DataFrame) -> dict[str, Learners]:
+    """Per domain, the per-run AUCs as columns; a (critic, horizon, run) given twice is refused, never averaged."""
     out = {}
-    for env_id, table, hs in _planning_tables(t["auc_runs"]):
-        ms = hs.get("multi_step", [])
-        if not ms or "model_free" not in hs:
-            out[env_id] = Sample(np.array([]), "needs multi_step and model_free")
-            continue
-        best = max(ms, key=lambda h: table[("multi_step", h)].mean())
-        out[env_id] = Sample(
-            (table[("multi_step", best)] - table[("model_free", 0)]).to_numpy(),
-            f"best multi-step n = {best} of {ms}",
-            comparisons=len(ms),
-        )
+    keys = ["run", "critic", "horizon"]
+    for env_id, a in auc.groupby("env_id"):
+        twice = a[a.duplicated(keys, keep=False)]
+        if len(twice):
+            raise ValueError(
+                f"auc_runs of {env_id} holds {len(twice)} rows whose (critic, horizon, run) appears twice, e.g. "
+                f"{twice[keys].iloc[0].tolist()}: two runs of one learner were mixed; rerun into a clean folder"
+            )
+        out[env_id] = Learners(a.set_index(keys)["auc"].unstack(["critic", "horizon"]))
     return out
 
 
-def planning_scope(env_id: str, horizons: list[int]) -> list[int]:
-    """Horizons where multi-step and one-step planning are compared: n >= 2 (at n = 1 both plan with the
-    same one-step estimator), and on Acrobot n > 3 (the paper's exception at small horizons)."""
-    lowest = SMALL_PLANNING_HORIZON + 1 if env_id.startswith("Acrobot") else 2
+def planning_scope(env_id: str, horizons: list[int], reading: str = "A") -> list[int] | None:
+    """Horizons where multi-step and one-step planning are compared. n = 1 never: there both critics
+    plan with the same one-step estimator. "...outperformed the one-step model except in the Acrobot
+    domain and for small values of horizon" has two readings: A (primary, named before any data of
+    this comparison): the exception is Acrobot at small n, so n >= 2 elsewhere and n > 3 on Acrobot;
+    B: Acrobot and small n everywhere are two exceptions, so n > 3 and no Acrobot (None: exempt)."""
+    if reading == "B" and env_id.startswith("Acrobot"):
+        return None
+    small = reading == "B" or env_id.startswith("Acrobot")
+    lowest = SMALL_PLANNING_HORIZON + 1 if small else 2
     return [h for h in horizons if h >= lowest]
 
 
-def _multi_vs_one(t: Tables) -> dict[str, Sample]:
-    out = {}
-    for env_id, table, hs in _planning_tables(t["auc_runs"]):
-        scope = planning_scope(env_id, sorted(set(hs.get("multi_step", [])) & set(hs.get("one_step", []))))
-        if not scope:
-            out[env_id] = Sample(np.array([]), "no horizon in scope")
-            continue
-        diff = np.mean([table[("multi_step", h)] - table[("one_step", h)] for h in scope], axis=0)
-        out[env_id] = Sample(diff, f"horizons {scope}")
-    return out
+def _planning(
+    critics: tuple[str, ...], evidence: Callable[[str, Learners], Sample | BestOf | None]
+) -> Callable[[Tables], dict]:
+    """A planning claim's measure: ``evidence`` per domain that has the learners it needs."""
+
+    def measure(t: Tables) -> dict:
+        out = {}
+        for env_id, learners in _derived(t, "learners", lambda: planning_learners(t["auc_runs"])).items():
+            if not learners.has(*critics):
+                out[env_id] = Sample(np.array([]), f"needs {', '.join(critics)}")
+                continue
+            ev = evidence(env_id, learners)
+            if ev is not None:
+                out[env_id] = ev
+        return out
+
+    return measure
 
 
-def _one_vs_model_free(t: Tables) -> dict[str, Sample]:
-    out = {}
-    for env_id, table, hs in _planning_tables(t["auc_runs"]):
-        os_ = hs.get("one_step", [])
-        if not os_ or "model_free" not in hs:
-            out[env_id] = Sample(np.array([]), "needs one_step and model_free")
-            continue
-        diff = np.mean([table[("one_step", h)] - table[("model_free", 0)] for h in os_], axis=0)
-        out[env_id] = Sample(diff, f"horizons {os_}")
-    return out
+def _mean_difference(a: str, b: str, scope: Callable[[str, list[int]], list[int]]):
+    """Per run: the mean over n in scope of AUC(a, n) − AUC(b, n) (b = model_free: TD(0) at every n)."""
 
-
-def _inverted_u(t: Tables) -> dict[str, Sample]:
-    out = {}
-    for env_id, table, hs in _planning_tables(t["auc_runs"]):
-        ms = hs.get("multi_step", [])
-        interior = ms[1:-1]
-        if not interior:
-            out[env_id] = Sample(np.array([]), "needs at least 3 multi-step horizons")
-            continue
-        best = max(interior, key=lambda h: table[("multi_step", h)].mean())  # noqa: B023 (used at once)
-        col = lambda h: table[("multi_step", h)].to_numpy()  # noqa: E731, B023 (used at once)
-        out[env_id] = Sample(
-            np.minimum(col(best) - col(ms[0]), col(best) - col(ms[-1])),
-            f"best interior n* = {best}; ends n = {ms[0]}, {ms[-1]}",
-            comparisons=len(interior),
+    def evidence(env_id: str, learners: Learners) -> Sample | None:
+        common = (
+            learners.horizons(a) if b == "model_free" else sorted(set(learners.horizons(a)) & set(learners.horizons(b)))
         )
-    return out
+        hs = scope(env_id, common)
+        if hs is None:  # the reading exempts this domain: no row
+            return None
+        if not hs:
+            return Sample(np.array([]), "no horizon in scope")
+        other = (lambda n: learners.runs("model_free", 0)) if b == "model_free" else (lambda n: learners.runs(b, n))
+        diff = np.mean([learners.runs(a, n) - other(n) for n in hs], axis=0)
+        return Sample(diff, f"horizons {hs}")
+
+    return evidence
+
+
+def _two_or_more(env_id: str, horizons: list[int]) -> list[int]:
+    return [h for h in horizons if h >= 2]
+
+
+def _every(env_id: str, horizons: list[int]) -> list[int]:
+    return horizons
+
+
+def _best_against(critic: str, name: str, against: str):
+    """BestOf: ``critic`` at its best n against TD(0) ("td0") or every model-free learner ("model_free")."""
+
+    def evidence(env_id: str, learners: Learners) -> BestOf:
+        b = learners.model_free() if against == "model_free" else {"TD(0)": learners.runs("model_free", 0)}
+        return BestOf(learners.by_n(critic, learners.horizons(critic), name), b)
+
+    return evidence
+
+
+def _inverted_u(env_id: str, learners: Learners) -> Sample | BestOf:
+    ms = learners.horizons("multi_step")
+    if len(ms) < 3:
+        return Sample(np.array([]), "needs at least 3 multi-step horizons")
+    return BestOf(
+        learners.by_n("multi_step", ms[1:-1], "multi-step"),
+        learners.by_n("multi_step", [ms[0], ms[-1]], "multi-step"),
+        f"interior n = {ms[1:-1]}; ends n = {ms[0]}, {ms[-1]}",
+    )
 
 
 _PLANNING_SENTENCE = (
@@ -516,65 +684,152 @@ _PLANNING_SENTENCE = (
     "and outperformed the one-step model except in the Acrobot domain and for small values of "
     "horizon."
 )
+_ONE_STEP_SENTENCE = (
+    "When planning with a one-step model, it was difficult to even outperform model-free learners, unless "
+    "when we carefully chose the prediction horizon."
+)
+_BEST_WHY = (
+    "the best n is chosen on the same data: its bounds are Bonferroni-corrected over the horizons, and it must "
+    "beat every learner it is compared with"
+)
+_ABSENCE_WHY = (
+    "a claim of absence over n >= 2 (at n = 1 nothing is composed): it holds only where one-step planning is "
+    "measurably worse, and an undecided verdict does not contradict it"
+)
+
+
+def _planning_claim(
+    claim_id, paper, description, statistic, direction, critics, evidence, scope="all episodes", why=""
+):
+    return Claim(
+        f"planning.{claim_id}",
+        "02_planning",
+        paper,
+        description,
+        statistic,
+        "run",
+        direction,
+        _planning(critics, evidence),
+        reads=("auc_runs",),
+        scope=scope,
+        why=why,
+    )
+
+
 PLANNING = (
-    Claim(
-        "planning.multi_beats_model_free",
-        "02_planning",
+    _planning_claim(
+        "multi_beats_td0",
         _PLANNING_SENTENCE,
-        "multi-step planning beats model-free",
-        "AUC(multi_step, best n) - AUC(model_free)",
-        "run",
+        "multi-step planning at its best n beats TD(0)",
+        "AUC(multi_step, best n) - AUC(TD(0))",
         ">",
-        _multi_vs_model_free,
-        reads=("auc_runs",),
-        why="the best n is picked from the same data: Bonferroni over the horizons",
+        ("multi_step", "model_free"),
+        _best_against("multi_step", "multi-step", "td0"),
+        why=_BEST_WHY,
     ),
-    Claim(
-        "planning.multi_beats_one_step",
-        "02_planning",
+    _planning_claim(
+        "multi_beats_nstep",
         _PLANNING_SENTENCE,
-        "multi-step planning beats one-step planning (n >= 2; Acrobot n > 3)",
-        "mean over n in scope of AUC(multi_step, n) - AUC(one_step, n)",
-        "run",
+        "multi-step planning beats the n-step return from real experience at the same n",
+        "mean over n of AUC(multi_step, n) - AUC(n-step, n)",
         ">",
-        _multi_vs_one,
-        reads=("auc_runs",),
+        ("multi_step", "model_free_nstep"),
+        _mean_difference("multi_step", "model_free_nstep", _every),
+        why="the n-step return is the model-free counterpart of a horizon-n rollout: the same n, real states and "
+        "rewards instead of predicted ones",
+    ),
+    _planning_claim(
+        "multi_beats_best_model_free",
+        _PLANNING_SENTENCE,
+        "multi-step planning at its best n beats the best model-free learner",
+        "AUC(multi_step, best n) - AUC(best of TD(0) and n-step at every n)",
+        ">",
+        ("multi_step", "model_free", "model_free_nstep"),
+        _best_against("multi_step", "multi-step", "model_free"),
+        why=_BEST_WHY + "; the best model-free learner is chosen on the same data too",
+    ),
+    _planning_claim(
+        "multi_beats_one_step",
+        _PLANNING_SENTENCE,
+        "multi-step planning beats one-step planning (reading A: n >= 2; Acrobot n > 3)",
+        "mean over n in scope of AUC(multi_step, n) - AUC(one_step, n)",
+        ">",
+        ("multi_step", "one_step"),
+        _mean_difference("multi_step", "one_step", planning_scope),
+        scope="reading A (primary)",
         why=planning_scope.__doc__,
     ),
-    Claim(
-        "planning.one_step_below_model_free",
-        "02_planning",
-        "When planning with a one-step model, it was difficult to even outperform model-free learners, unless "
-        "when we carefully chose the prediction horizon.",
-        "one-step planning below model-free (mean over horizons)",
-        "mean over n of AUC(one_step, n) - AUC(model_free)",
-        "run",
-        "<",
-        _one_vs_model_free,
-        reads=("auc_runs",),
-        why="the paper's sentence is a claim of absence: an undecided verdict does not contradict it, an interval "
-        "above zero does; it holds only where one-step planning is measurably worse",
+    _planning_claim(
+        "multi_beats_one_step.reading_b",
+        _PLANNING_SENTENCE,
+        "multi-step planning beats one-step planning (reading B: n > 3; Acrobot exempt)",
+        "mean over n in scope of AUC(multi_step, n) - AUC(one_step, n)",
+        ">",
+        ("multi_step", "one_step"),
+        _mean_difference("multi_step", "one_step", lambda env_id, hs: planning_scope(env_id, hs, "B")),
+        scope="reading B",
+        why=planning_scope.__doc__,
     ),
-    Claim(
-        "planning.inverted_u",
-        "02_planning",
+    _planning_claim(
+        "one_step_below_td0",
+        _ONE_STEP_SENTENCE,
+        "one-step planning below TD(0) (mean over n >= 2)",
+        "mean over n >= 2 of AUC(one_step, n) - AUC(TD(0))",
+        "<",
+        ("one_step", "model_free"),
+        _mean_difference("one_step", "model_free", _two_or_more),
+        why=_ABSENCE_WHY,
+    ),
+    _planning_claim(
+        "one_step_below_nstep",
+        _ONE_STEP_SENTENCE,
+        "one-step planning below the n-step return at the same n (mean over n >= 2)",
+        "mean over n >= 2 of AUC(one_step, n) - AUC(n-step, n)",
+        "<",
+        ("one_step", "model_free_nstep"),
+        _mean_difference("one_step", "model_free_nstep", _two_or_more),
+        why=_ABSENCE_WHY,
+    ),
+    _planning_claim(
+        "one_step_best_beats_td0",
+        "... unless when we carefully chose the prediction horizon.",
+        "one-step planning at its best n beats TD(0)",
+        "AUC(one_step, best n) - AUC(TD(0))",
+        ">",
+        ("one_step", "model_free"),
+        _best_against("one_step", "one-step", "td0"),
+        why=_BEST_WHY,
+    ),
+    _planning_claim(
+        "one_step_best_beats_best_model_free",
+        "... unless when we carefully chose the prediction horizon.",
+        "one-step planning at its best n beats the best model-free learner",
+        "AUC(one_step, best n) - AUC(best of TD(0) and n-step at every n)",
+        ">",
+        ("one_step", "model_free", "model_free_nstep"),
+        _best_against("one_step", "one-step", "model_free"),
+        why=_BEST_WHY + "; the best model-free learner is chosen on the same data too",
+    ),
+    _planning_claim(
+        "inverted_u",
         "We also observed an inverted-U shape with respect to prediction horizon.",
         "multi-step AUC is an inverted U in n",
-        "min(AUC(n*) - AUC(n_min), AUC(n*) - AUC(n_max)), n* the best interior horizon",
-        "run",
+        "AUC(multi_step, n*) - max(AUC(n_min), AUC(n_max)), n* the best interior horizon",
         ">",
+        ("multi_step",),
         _inverted_u,
-        reads=("auc_runs",),
-        why="n* is picked from the same data: Bonferroni over the interior horizons",
+        why="intersection-union: the best interior n* (Bonferroni over the interior horizons) must beat both ends; "
+        "the estimate is the smaller of its two mean differences, not a mean of per-run minima",
     ),
 )
 
 
 # --------------------------------------------------------------------------------------------
-# 03_breakout: per seed and held-out episode mean errors ("episode_errors": seed, episode, model, horizon, ...).
+# 03_breakout: per seed and held-out episode means ("episode_errors": seed, episode, model, horizon, ...).
 # --------------------------------------------------------------------------------------------
 BREAKOUT_ENV = "ALE/Breakout-v5"
 EARLY = [1, 2, 3]  # "performs well for the first 3 time steps"
+TRAINED = 0.5  # a model is trained when its held-out h = 1 error is at most this fraction of copy-last's
 BREAKOUT_SENTENCE = (
     "the one-step model performs well for the first 3 time steps, but then becomes inaccurate very "
     "quickly. ... The multi-step models' error is much lower than that of the one-step model, "
@@ -584,63 +839,95 @@ OBJECTS_SENTENCE = (
     "Rollouts using the one-step model did not accurately capture ball and paddle location ... "
     "the multi-step model accurately predicted the location of the paddle (and sometimes the ball)."
 )
-LogError = Callable[[str, list[int]], np.ndarray]  # (model, horizons) -> per episode mean (log) value
+Value = Callable[[str, list[int]], np.ndarray]  # (model, horizons) -> per (seed, episode) mean over them
+# For "mse" the value is the mean over the horizons of log(error).
 
 
-def _good_early(log_error: LogError, n: int) -> np.ndarray:
+def _good_early(log_error: Value, n: int) -> np.ndarray:
     return log_error("copy_last", EARLY) - log_error("one_step", EARLY)
 
 
-def _degrades(log_error: LogError, n: int) -> np.ndarray:
+def _degrades(log_error: Value, n: int) -> np.ndarray:
     long = long_horizons(n)
     return (log_error("one_step", long) - log_error("copy_last", long)) - (
         log_error("one_step", EARLY) - log_error("copy_last", EARLY)
     )
 
 
-def _multi_lower(log_error: LogError, n: int) -> np.ndarray:
+def _multi_lower(log_error: Value, n: int) -> np.ndarray:
     return log_error("one_step", long_horizons(n)) - log_error("multi_step", long_horizons(n))
 
 
-def _grows_slowly(log_error: LogError, n: int) -> np.ndarray:
-    return (log_error("one_step", [n]) - log_error("one_step", [1])) - (
-        log_error("multi_step", [n]) - log_error("multi_step", [1])
-    )
+def _grows_slowly(log_error: Value, n: int) -> np.ndarray:
+    """The growth of each model's error from h = 1 to h = n in pixel error, not as a ratio (a ratio
+    err(n)/err(1) rewards a model whose h = 1 error is worse), scaled by copy-last's error at h = n
+    so that every unit weighs alike."""
+    mse = lambda m, h: np.exp(log_error(m, [h]))  # noqa: E731
+    growth = lambda m: mse(m, n) - mse(m, 1)  # noqa: E731
+    return (growth("one_step") - growth("multi_step")) / mse("copy_last", n)
 
 
-def _paddle_closer(mean: LogError, n: int) -> np.ndarray:
+def _paddle_closer(mean: Value, n: int) -> np.ndarray:
     return mean("one_step", long_horizons(n)) - mean("multi_step", long_horizons(n))
 
 
-def _ball_found_more(mean: LogError, n: int) -> np.ndarray:
+def _ball_found_more(mean: Value, n: int) -> np.ndarray:
     return mean("multi_step", long_horizons(n)) - mean("one_step", long_horizons(n))
+
+
+def trained_table(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per model and seed: held-out error at h = 1 (mean over episodes) over copying the last frame's,
+    and whether it reaches ``TRAINED`` (at most half of it)."""
+    at1 = episodes[episodes["horizon"] == 1].groupby(["seed", "model"])["mse"].mean().unstack()
+    rows = [
+        {"model": kind, "seed": seed, "h1_vs_copy_last": at1.loc[seed, kind] / at1.loc[seed, "copy_last"]}
+        for kind in ("one_step", "multi_step")
+        for seed in at1.index
+    ]
+    out = pd.DataFrame(rows)
+    return out.assign(trained=out["h1_vs_copy_last"] <= TRAINED)
 
 
 def _breakout_claim(
     claim_id: str,
     description: str,
     statistic: str,
-    per_episode: Callable[[LogError, int], np.ndarray],
+    per_unit: Callable[[Value, int], np.ndarray],
     value: str = "mse",
     paper: str = BREAKOUT_SENTENCE,
+    compares: bool = True,
+    why: str = "",
 ) -> Claim:
-    """A claim on per-episode means of ``value`` (``mse``: of its log) over sets of horizons."""
+    """A claim on per (seed, held-out episode) means of ``value`` over sets of horizons; a claim that
+    ``compares`` the two models is not testable unless every seed of both passes ``trained_check``."""
 
-    def measure(t: Tables) -> dict[str, Sample]:
+    def measure(t: Tables) -> dict[str, Crossed]:
         e = t["episode_errors"]
+        if "seed" not in e:
+            e = e.assign(seed=0)
         n = int(e["horizon"].max())
         if min(long_horizons(n)) <= max(EARLY):  # the long horizons must not overlap h = 1..3: n >= 6
-            return {BREAKOUT_ENV: Sample(np.array([]), f"needs long horizons beyond h = {max(EARLY)}; n = {n}")}
+            return {BREAKOUT_ENV: Crossed(np.empty((0, 0)), blocked=f"needs long horizons beyond h = 3; n = {n}")}
         if value not in e:
-            return {BREAKOUT_ENV: Sample(np.array([]), f"no column {value!r} in the summary")}
-        # The statistic per (seed, episode), then its mean over the seeds: one value per held-out episode.
-        keys = ["seed", "episode"] if "seed" in e else ["episode"]
-        wide = e.pivot_table(index=keys, columns=["model", "horizon"], values=value, dropna=False)
+            return {BREAKOUT_ENV: Crossed(np.empty((0, 0)), blocked=f"no column {value!r} in the summary")}
+        blocked = ""
+        if compares:
+            check = trained_table(e)
+            failed = check[~check["trained"]]
+            if len(failed):
+                blocked = (
+                    "not both models trained: "
+                    + ", ".join(
+                        f"{r.model} seed {r.seed} h=1 {r.h1_vs_copy_last:.2f}x copy-last" for r in failed.itertuples()
+                    )
+                    + f" (needs <= {TRAINED})"
+                )
+        wide = e.pivot_table(index=["seed", "episode"], columns=["model", "horizon"], values=value, dropna=False)
         lift = np.log if value == "mse" else np.asarray
-        values = per_episode(lambda model, hs: lift(wide[model][hs].to_numpy()).mean(1), n)
-        values = pd.Series(values, index=wide.index).groupby(level="episode").mean().to_numpy()
-        seeds = e["seed"].nunique() if "seed" in e else 1
-        return {BREAKOUT_ENV: Sample(values, f"n = {n}; long horizons {n // 2 + 1}..{n}; mean over {seeds} seed(s)")}
+        values = per_unit(lambda model, hs: lift(wide[model][hs].to_numpy()).mean(1), n)
+        grid = pd.Series(values, index=wide.index).unstack("episode")  # (seeds, episodes)
+        detail = f"n = {n}; long horizons {n // 2 + 1}..{n}"
+        return {BREAKOUT_ENV: Crossed(grid.to_numpy(), detail, blocked)}
 
     return Claim(
         f"breakout.{claim_id}",
@@ -648,38 +935,44 @@ def _breakout_claim(
         paper,
         description,
         statistic,
-        "held-out episode",
+        "seed x held-out episode",
         ">",
         measure,
         reads=("episode_errors",),
         scope="held-out episodes",
+        why=why,
     )
 
 
+_GATE_WHY = f"compares the two models: not testable unless both are trained (h = 1 error <= {TRAINED}x copy-last)"
 BREAKOUT = (
     _breakout_claim(
         "one_step_good_early",
         "one-step model beats copying the last frame at h = 1..3",
         "mean over h = 1..3 of log(copy-last error / one-step error)",
         _good_early,
+        compares=False,
     ),
     _breakout_claim(
         "one_step_degrades",
         "one-step error relative to copy-last rises from h = 1..3 to long horizons",
         "mean over h > n/2 of log(one-step / copy-last) minus the same over h = 1..3",
         _degrades,
+        compares=False,
     ),
     _breakout_claim(
         "multi_step_lower",
         "multi-step error lower than one-step at long horizons (h > n/2)",
         "mean over h > n/2 of log(one-step error / multi-step error)",
         _multi_lower,
+        why=_GATE_WHY,
     ),
     _breakout_claim(
         "multi_step_grows_slowly",
-        "multi-step error grows less from h = 1 to h = n than one-step",
-        "log(one-step(n) / one-step(1)) - log(multi-step(n) / multi-step(1))",
+        "multi-step error grows less from h = 1 to h = n than one-step (absolute growth)",
+        "[(one-step(n) - one-step(1)) - (multi-step(n) - multi-step(1))] / copy-last(n)",
         _grows_slowly,
+        why=(_grows_slowly.__doc__ or "").replace("\n    ", " ") + "; " + _GATE_WHY,
     ),
     _breakout_claim(
         "paddle_multi_closer",
@@ -688,14 +981,17 @@ BREAKOUT = (
         _paddle_closer,
         value="paddle_error",
         paper=OBJECTS_SENTENCE,
+        why=_GATE_WHY,
     ),
     _breakout_claim(
         "ball_multi_found_more",
-        "multi-step predictions show the ball more often (h > n/2)",
-        "mean over h > n/2 of multi-step minus one-step fraction of true balls found in the prediction",
+        "multi-step predictions find the ball more often (within 4 native pixels, h > n/2)",
+        "mean over h > n/2 of multi-step minus one-step fraction of true balls found within 4 px",
         _ball_found_more,
         value="ball_found_rate",
         paper=OBJECTS_SENTENCE,
+        why="a ball counts only near its true position (breakout_objects.FOUND_WITHIN), so copying the last frame "
+        "does not find a moving ball; " + _GATE_WHY,
     ),
 )
 
@@ -709,15 +1005,17 @@ def claims_for(notebook: str) -> tuple[Claim, ...]:
     return tuple(c for c in CLAIMS if c.notebook == notebook)
 
 
-def evaluate(notebook: str, tables: Tables, available_only: bool = False) -> pd.DataFrame:
+def evaluate(notebook: str, tables: Tables, available_only: bool = False, resamples: int = RESAMPLES) -> pd.DataFrame:
     """Every claim of ``notebook`` on its summaries: one row per (claim, domain). A claim whose tables
     are absent gets a "missing" row, or is left out with ``available_only`` (a notebook's section
-    that has computed only some of its tables so far)."""
+    that has computed only some of its tables so far). ``resamples``: bootstrap resamples per interval."""
+    tables = _Summaries(tables)
     frames = [
-        c.evaluate(tables)
+        c.evaluate(tables, resamples)
         for c in claims_for(notebook)
         if not available_only or all(name in tables for name in c.reads)
     ]
+    frames = [f for f in frames if len(f)]  # a claim with no row here (reading B on Acrobot alone)
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=COLUMNS)
 
 
@@ -745,89 +1043,3 @@ def format_claims(table: pd.DataFrame, numbers: bool = True) -> str:
             line += f": {r.runs} {r.unit}s{'; ' + r.detail if r.detail else ''}"
         lines.append(line)
     return "\n".join(lines)
-
-
-# --------------------------------------------------------------------------------------------
-# The rules used before this module, kept so that every changed verdict is shown beside its old one.
-# --------------------------------------------------------------------------------------------
-def _t_interval(v: np.ndarray, level: float) -> tuple[float, float, float]:
-    m = float(np.mean(v))
-    if len(v) < 2:
-        return m, np.nan, np.nan
-    half = float(sps.t.ppf((1 + level) / 2, len(v) - 1) * np.std(v, ddof=1) / np.sqrt(len(v)))
-    return m, m - half, m + half
-
-
-def previous_verdicts(notebook: str, tables: Tables) -> pd.DataFrame:
-    """The verdicts of the rules these claims replaced, by claim_id and domain (columns ``rule`` and
-    ``verdict``: holds / does not hold).
-
-    01_accuracy, rule 1 (first results): paired per-horizon t intervals of one-step AUC minus
-    multi-step AUC, all episodes; "long horizons" holds when the difference is significantly
-    positive at every h > H/2; Acrobot's short horizons hold when it is significantly negative at
-    h = 1. Rule 2 (adopted after rule 1's results were seen): "long horizons" holds when it is
-    significant at a majority of h > H/2 and against at none, tested on all episodes and on the
-    second half. 02_planning, rule 1 (issue 8): the same statistics as now with t intervals, and
-    "one-step does not beat model-free" holding unless its interval lies above zero.
-    """
-    rows = []
-    if notebook == "01_accuracy":
-        auc = tables["auc_runs"]
-        for scope in SCOPES:
-            tag = "all" if scope == "all episodes" else "second_half"
-            for env_id, a in auc[auc["scope"] == scope].groupby("env_id"):
-                wide = a.pivot_table(index="run", columns=["model", "horizon"], values="auc")
-                H = int(a["horizon"].max())
-                sig = {}
-                for h in sorted(set(a["horizon"])):
-                    _, lo, hi = _t_interval((wide[("one_step", h)] - wide[("multi_step", h)]).to_numpy(), LEVEL)
-                    sig[h] = 1 if lo > 0 else -1 if hi < 0 else 0
-                long = [sig[h] for h in long_horizons(H)]
-                if scope == "all episodes":
-                    rows.append(
-                        {
-                            "claim_id": f"accuracy.long_horizon.{tag}",
-                            "env_id": env_id,
-                            "rule": "1: significant at every h > H/2",
-                            "held": all(s == 1 for s in long),
-                        }
-                    )
-                rows.append(
-                    {
-                        "claim_id": f"accuracy.long_horizon.{tag}",
-                        "env_id": env_id,
-                        "rule": "2: significant at a majority of h > H/2, against at none",
-                        "held": sum(s == 1 for s in long) > len(long) / 2 and not any(s == -1 for s in long),
-                    }
-                )
-                if env_id.startswith("Acrobot"):
-                    rows.append(
-                        {
-                            "claim_id": f"accuracy.acrobot_short.{tag}",
-                            "env_id": env_id,
-                            "rule": "1-2: one-step significantly better at h = 1",
-                            "held": sig[1] == -1,
-                        }
-                    )
-    elif notebook == "02_planning":
-        for claim, holds_if in (
-            (PLANNING[0], "above"),
-            (PLANNING[1], "above"),
-            (PLANNING[2], "not above"),
-            (PLANNING[3], "above"),
-        ):
-            for env_id, s in claim.measure(tables).items():
-                if len(s.values) < 2:
-                    continue
-                _, lo, _ = _t_interval(np.asarray(s.values, float), 1 - (1 - LEVEL) / s.comparisons)
-                rows.append(
-                    {
-                        "claim_id": claim.claim_id,
-                        "env_id": env_id,
-                        "rule": "1: t interval" + ("; holds unless above 0" if holds_if == "not above" else ""),
-                        "held": bool(lo > 0) if holds_if == "above" else not lo > 0,
-                    }
-                )
-    out = pd.DataFrame(rows, columns=["claim_id", "env_id", "rule", "held"])
-    out["verdict"] = np.where(out["held"].astype(bool), "holds", "does not hold")
-    return out.drop(columns="held")

@@ -14,13 +14,7 @@ from . import sweep
 from .config import CONTROL_ENV_IDS, DEVICES, PRESETS, ParameterError, default_preset, output_root
 from .execution import notebook_specs, one_thread, preset_jobs, run_notebook, specs_by_name
 from .planning import CRITICS
-from .planning_experiment import (
-    REWARD_CHECK_LRS,
-    REWARD_CHECK_RUNS,
-    TUNING_EPISODES,
-    TUNING_HORIZON,
-    TUNING_RUNS_PER_LR,
-)
+from .tuning import PROTOCOLS, REWARD_CHECK_LRS, REWARD_CHECK_RUNS
 
 
 def cmd_list(_: argparse.Namespace) -> int:
@@ -157,31 +151,36 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_tune_critic(args: argparse.Namespace) -> int:
-    from .experiments import TUNING_SEED
-    from .planning_experiment import tune_critic_lr, tuning_path
     from .results import save_csv
+    from .tuning import check_protocol, tune_critic_lr, tuned_horizons, tuning_path
 
-    table = tune_critic_lr(args.env_id, args.critic, args.episodes, args.runs_per_lr, args.horizon)
-    print(
-        f"{args.env_id}, critic {args.critic}: critic step sizes on tuning seeds (base {TUNING_SEED})\n"
-        f"{table.to_string(index=False)}"
-    )
-    episodes = int(table["episodes"].iloc[0])
+    try:
+        protocol = check_protocol(args.protocol, args.critic)
+    except ParameterError as e:
+        print(f"paperlib: {e}", file=sys.stderr)
+        return 2
+    table = tune_critic_lr(args.env_id, args.critic, args.protocol, args.episodes, args.runs_per_lr, args.horizons)
+    print(f"{args.env_id}, critic {args.critic}, protocol {args.protocol}: critic step sizes on tuning seeds")
+    print(table.to_string(index=False))
+    episodes, runs = int(table["episodes"].iloc[0]), int(table["runs"].iloc[0])
+    horizons = tuple(sorted(set(table["horizon"])))
     default = (
-        episodes == TUNING_EPISODES[args.env_id]
-        and args.runs_per_lr == TUNING_RUNS_PER_LR
-        and args.horizon == TUNING_HORIZON
+        episodes == protocol.episodes[args.env_id]
+        and runs == protocol.runs_per_lr
+        and horizons == tuned_horizons(protocol, args.critic)
     )
-    name = f"critic_lr_{args.env_id}_{args.critic}_{episodes}ep_{args.runs_per_lr}x_n{args.horizon}.csv"
-    path = _tuning_output(args, tuning_path(args.env_id, args.critic) if default else None, name)
+    tag = "_".join(map(str, horizons))
+    name = f"{args.protocol}_lr_{args.env_id}_{args.critic}_{episodes}ep_{runs}x_n{tag}.csv"
+    path = _tuning_output(args, tuning_path(args.env_id, args.protocol, args.critic) if default else None, name)
     save_csv(table, path, vars(args) | {"func": None})
     print(f"written: {path}")
     return 0
 
 
 def cmd_check_reward_lr(args: argparse.Namespace) -> int:
-    from .planning_experiment import reward_lr_check, reward_lr_path
+    from .experiments import JOB_EPISODES
     from .results import save_csv
+    from .tuning import reward_lr_check, reward_lr_path
 
     table = reward_lr_check(args.env_id, args.lrs, args.episodes, args.runs)
     print(table.to_string(index=False))
@@ -189,7 +188,7 @@ def cmd_check_reward_lr(args: argparse.Namespace) -> int:
     default = (
         tuple(args.lrs) == REWARD_CHECK_LRS
         and args.runs == REWARD_CHECK_RUNS
-        and episodes == TUNING_EPISODES[args.env_id] // 2
+        and episodes == JOB_EPISODES["quick"][args.env_id] // 2
     )
     name = f"reward_lr_{args.env_id}_{episodes}ep_{args.runs}x.csv"
     path = _tuning_output(args, reward_lr_path(args.env_id) if default else None, name)
@@ -290,19 +289,25 @@ def build_parser() -> argparse.ArgumentParser:
     p_tune = sub.add_parser("tune-critic", help="sweep the appendix's critic step sizes on tuning seeds")
     p_tune.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)
     p_tune.add_argument(
+        "--protocol",
+        default="domain",
+        choices=list(PROTOCOLS),
+        help="domain: one step size per domain from TD(0) (the primary protocol); learner: one per (critic, n)",
+    )
+    p_tune.add_argument(
         "--critic",
         default="model_free",
         choices=CRITICS,
-        help="the critic target whose step size is tuned (default: model_free)",
+        help="the critic target whose step size is tuned (default: model_free; the domain protocol tunes only it)",
     )
     p_tune.add_argument(
-        "--horizon",
+        "--horizons",
         type=_positive,
-        default=TUNING_HORIZON,
-        help=f"horizon n of the n-step and model-based targets (default {TUNING_HORIZON})",
+        nargs="+",
+        help="horizons n of the n-step and model-based targets (default: the protocol's)",
     )
-    p_tune.add_argument("--episodes", type=_positive, help="episodes per run (default: the domain's tuning budget)")
-    p_tune.add_argument("--runs-per-lr", type=_positive, default=TUNING_RUNS_PER_LR)
+    p_tune.add_argument("--episodes", type=_positive, help="episodes per run (default: the protocol's budget)")
+    p_tune.add_argument("--runs-per-lr", type=_positive, help="runs per step size (default: the protocol's)")
     p_tune.add_argument(
         "--output-dir",
         help="root of the results (default: the committed outputs/tuning/planning/ "

@@ -39,14 +39,16 @@ from .results import check_rows, ordered, read_meta
 from .rng import RunStreams, run_seeds
 from .rollout import HorizonErrors, prediction_errors
 
-# Critic step size per domain, "tuned from the list" of the appendix (config.APPENDIX) by
-# `paperlib tune-critic --critic model_free --episodes 200 --runs-per-lr 5|4|3` on the tuning
-# seeds (TUNING_SEED), best area under the learning curve (measured before the runners went
-# single-threaded, which changes results in their last bits):
-#   Cart Pole, 200 episodes, 5 runs per step size:  0.01: 209, 0.025: 241, 0.05: 218, 0.1: 184
-#   Acrobot, 100 episodes, 4 runs:  0.0005: -493, 0.001: -493, 0.0025: -372, 0.005: -499
-#   Lunar Lander, 200 episodes, 3 runs:  0.005: -210, 0.01: -177, 0.025: -190
-CRITIC_LR: dict[str, float] = {"CartPole-v1": 0.025, "Acrobot-v1": 0.0025, "LunarLander-v3": 0.01}
+# The critic step size of each domain (the primary protocol of ``paperlib.tuning``): the learner of
+# 01_accuracy and every critic of 02_planning at every horizon. "Tuned from the list" of the appendix
+# (config.APPENDIX) by `paperlib tune-critic --env-id E`: TD(0)'s best mean return AUC on the tuning
+# seeds (TUNING_SEED), at the paper preset's budget, 20 runs per value on the same seeds; the evidence
+# is committed as outputs/tuning/planning/domain_lr_<env>.csv and tests/test_planning.py checks these
+# are its best:
+#   Cart Pole, 300 episodes:  0.01: 275, 0.025: 319, 0.05: 297, 0.1: 262
+#   Acrobot, 300 episodes:  0.0005: -310, 0.001: -256, 0.0025: -276, 0.005: -324
+#   Lunar Lander, 1000 episodes:  0.005: -103, 0.01: -90, 0.025: -99
+CRITIC_LR: dict[str, float] = {"CartPole-v1": 0.025, "Acrobot-v1": 0.001, "LunarLander-v3": 0.01}
 TUNING_SEED = 9  # base seed of every tuning run; reported runs never use it
 
 

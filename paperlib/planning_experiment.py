@@ -28,7 +28,6 @@ from .config import (
     NotebookParams,
     NotebookSpec,
     Param,
-    repo_root,
     resolve_device,
     run_blocks,
     torch_threads,
@@ -36,7 +35,7 @@ from .config import (
 from .envs import Episodes, check_env_id, time_sum
 from .experiments import (
     CONTROL_THREADS,
-    JOB_EPISODES,
+    CRITIC_LR,
     TUNING_SEED,
     PopulationExperiment,
     check_population_device,
@@ -49,19 +48,60 @@ from .results import check_rows, ordered
 from .rng import run_seeds
 from .rollout import prediction_errors
 
-TUNING_HORIZON = 3  # the horizon n at which each model-based / n-step critic's step size is tuned
-TUNING_EPISODES = JOB_EPISODES["quick"]  # step sizes are tuned at the quick preset's budget
-TUNING_RUNS_PER_LR = 6
-
-# Critic step size per domain and critic, "tuned from the list" of the appendix by
-# `paperlib tune-critic --env-id E --critic C` on the tuning seeds (TUNING_SEED), best return AUC;
-# the evidence is committed as outputs/tuning/planning/critic_lr_<env>_<critic>.csv
-# (``tuning_path``), and tests/test_planning.py checks that these values are its best.
-PLANNING_CRITIC_LR: dict[str, dict[str, float]] = {
-    "CartPole-v1": {"model_free": 0.05, "model_free_nstep": 0.05, "one_step": 0.05, "multi_step": 0.01},
-    "Acrobot-v1": {"model_free": 0.005, "model_free_nstep": 0.005, "one_step": 0.005, "multi_step": 0.0005},
-    "LunarLander-v3": {"model_free": 0.025, "model_free_nstep": 0.025, "one_step": 0.01, "multi_step": 0.01},
+# The robustness protocol's critic step size per (critic, n) ("learner" in ``paperlib.tuning``): each
+# learner's own best return AUC on tuning seeds at the quick preset's budget, committed as
+# outputs/tuning/planning/learner_lr_<env>_<critic>.csv; tests/test_planning.py checks these are its
+# best. The multi-step critic at n = 1 is the one-step critic's estimator and takes its value.
+# The primary protocol gives every critic at every n the domain's one step size, experiments.CRITIC_LR.
+LEARNER_CRITIC_LR: dict[str, dict[tuple[str, int], float]] = {
+    "CartPole-v1": {
+        ("model_free", 0): 0.01,
+        ("model_free_nstep", 1): 0.01,
+        ("model_free_nstep", 3): 0.025,
+        ("model_free_nstep", 10): 0.025,
+        ("one_step", 1): 0.05,
+        ("one_step", 3): 0.025,
+        ("one_step", 10): 0.01,
+        ("multi_step", 3): 0.025,
+        ("multi_step", 10): 0.01,
+    },
+    "Acrobot-v1": {
+        ("model_free", 0): 0.001,
+        ("model_free_nstep", 1): 0.001,
+        ("model_free_nstep", 3): 0.0025,
+        ("model_free_nstep", 10): 0.005,
+        ("one_step", 1): 0.005,
+        ("one_step", 3): 0.001,
+        ("one_step", 10): 0.005,
+        ("multi_step", 3): 0.001,
+        ("multi_step", 10): 0.0025,
+    },
+    "LunarLander-v3": {
+        ("model_free", 0): 0.025,
+        ("model_free_nstep", 1): 0.025,
+        ("model_free_nstep", 3): 0.025,
+        ("model_free_nstep", 10): 0.01,
+        ("one_step", 1): 0.025,
+        ("one_step", 3): 0.025,
+        ("one_step", 10): 0.01,
+        ("multi_step", 3): 0.025,
+        ("multi_step", 10): 0.025,
+    },
 }
+
+STEP_SIZES = ("domain", "per_learner")  # PlanningConfig.step_sizes: the primary protocol, or the robustness one
+
+
+def learner_critic_lr(env_id: str, critic: str, n: int) -> float:
+    """The robustness protocol's step size of learner (critic, n) on ``env_id``."""
+    key = ("one_step", 1) if (critic, n) == ("multi_step", 1) else (critic, n)
+    tuned = LEARNER_CRITIC_LR[env_id]
+    if key not in tuned:
+        horizons = sorted({h for c, h in tuned if c == critic})
+        raise Param("horizons", "list[int]", "", minimum=1).fail(
+            [n], f"step_sizes='per_learner' has a tuned step size for {critic!r} at n in {horizons} only"
+        )
+    return tuned[key]
 
 
 @dataclass(frozen=True)
@@ -91,7 +131,8 @@ class PlanningConfig:
     bootstrap: str = "gamma_n"  # γⁿ (correct) or "paper" (γⁿ⁻¹ as printed)
     seed: int = 0
     first_run: int = 0  # runs first_run … first_run + runs − 1 (a block of a sweep), each with its own seed
-    critic_lr: float | None = None  # None: PLANNING_CRITIC_LR[env_id][critic]
+    critic_lr: float | None = None  # None: as ``step_sizes`` says
+    step_sizes: str = "domain"  # domain: experiments.CRITIC_LR for every learner; per_learner: LEARNER_CRITIC_LR
     reward_lr: float | None = None  # None: the appendix value
     termination: TerminationHyperparams = field(default_factory=TerminationHyperparams)
     hyperparams: ControlHyperparams | None = None  # None: the appendix column of env_id
@@ -102,6 +143,7 @@ class PlanningConfig:
         check_population_device(self.device)
         Param("critic", "str", "", CRITICS).check(self.critic)
         Param("bootstrap", "str", "", BOOTSTRAPS).check(self.bootstrap)
+        Param("step_sizes", "str", "", STEP_SIZES).check(self.step_sizes)
         for name in ("runs", "episodes", "rollouts"):
             Param(name, "int", "", minimum=1).check(getattr(self, name))
         Param("seed", "int", "", minimum=0).check(self.seed)
@@ -121,6 +163,14 @@ class PlanningConfig:
     def slot_horizons(self) -> torch.Tensor:
         """The horizon of every run slot, (len(horizons) · runs,)."""
         return torch.tensor(self.horizons, device="cpu").repeat_interleave(self.runs)
+
+    def slot_critic_lrs(self) -> float | list[float]:
+        """The critic step size of every run slot: the domain's, or each learner's own (``step_sizes``)."""
+        if self.critic_lr is not None:
+            return self.critic_lr
+        if self.step_sizes == "domain":
+            return CRITIC_LR[self.env_id]
+        return [learner_critic_lr(self.env_id, self.critic, n) for n in self.slot_horizons().tolist()]
 
     def slot_seeds(self) -> list[int]:
         """Run r has the same seed at every horizon (and in every critic's population): paired runs."""
@@ -148,7 +198,7 @@ class PlanningExperiment(PopulationExperiment):
                 f"parameter 'seeds' has {len(seeds)} values: expected one per run slot "
                 f"({len(cfg.horizons)} horizons x {cfg.runs} runs)"
             )
-        lr = critic_lr if critic_lr is not None else (cfg.critic_lr or PLANNING_CRITIC_LR[cfg.env_id][cfg.critic])
+        lr = critic_lr if critic_lr is not None else cfg.slot_critic_lrs()
         super().__init__(cfg.env_id, seeds, hp, lr, cfg.device)
         self.horizon = cfg.slot_horizons()
         self._own_horizon = (self.horizon[:, None] - 1).to(self.device)  # sent once: measure reads by it
@@ -245,6 +295,8 @@ def run_planning(
     exp = PlanningExperiment(cfg, seeds, critic_lr)
     slots = len(exp.seeds)
     run, horizon = [cfg.first_run + j % cfg.runs for j in range(slots)], exp.horizon.numpy()
+    lrs = critic_lr if critic_lr is not None else cfg.slot_critic_lrs()
+    lrs = list(lrs) if isinstance(lrs, (list, tuple)) else [lrs] * slots
 
     def rows(episode: int, **columns: Any) -> pd.DataFrame:  # the tidy key columns first
         return pd.DataFrame(
@@ -270,6 +322,7 @@ def run_planning(
                     "return": ep.returns().double().cpu().numpy(),
                     "length": ep.lengths.cpu().numpy(),
                     "terminated": ep.terminated.cpu().numpy(),
+                    "critic_lr": lrs,
                 },
             )
         )
@@ -327,6 +380,44 @@ def run_planning_grid(
     )
 
 
+def robustness_populations(
+    env_id: str, critics: Sequence[str], horizons: Sequence[int]
+) -> list[tuple[str, tuple[int, ...]]]:
+    """The populations the robustness protocol must run: the learners whose own tuned step size
+    (``learner_critic_lr``) is not the domain's. Every other learner's robustness run is its primary
+    run: the same seeds and the same step size give the same numbers."""
+    out = []
+    for critic, hs in populations(critics, horizons):
+        own = [n for n in hs if learner_critic_lr(env_id, critic, n) != CRITIC_LR[env_id]]
+        if own:
+            out.append((critic, tuple(own)))
+    return out
+
+
+def run_robustness(primary: PlanningResult, progress: bool = True, **config: Any) -> PlanningResult:
+    """The planning grid under the robustness protocol (each learner its own tuned step size): the
+    learners of ``robustness_populations`` run now, the others are taken from ``primary``.
+    ``config`` are ``run_planning_grid``'s keywords, as for the primary grid."""
+    env_id, critics, horizons = config["env_id"], config["critics"], config["horizons"]
+    rest = {k: v for k, v in config.items() if k not in ("env_id", "critics", "horizons")}
+    rerun = robustness_populations(env_id, critics, horizons)
+    parts = [
+        run_planning(PlanningConfig(env_id=env_id, critic=c, horizons=hs, step_sizes="per_learner", **rest), progress)
+        for c, hs in rerun
+    ]
+    replaced = {(c, n) for c, hs in rerun for n in hs}
+
+    def kept(t: pd.DataFrame) -> pd.DataFrame:
+        return t[[(c, n) not in replaced for c, n in zip(t["critic"], t["horizon"])]] if len(t) else t
+
+    tables = [
+        planning_order(pd.concat([kept(getattr(primary, f)), *(getattr(p, f) for p in parts)], ignore_index=True))
+        for f in ("returns", "diagnostics")
+    ]
+    seconds = pd.concat([p.seconds for p in parts], ignore_index=True) if parts else primary.seconds.iloc[:0]
+    return PlanningResult(*tables, seconds)
+
+
 def planning_order(table: pd.DataFrame) -> pd.DataFrame:
     """Rows of a returns or diagnostics table by critic (in CRITICS order), horizon, episode, run."""
     return ordered(table, ["critic", "horizon", "episode", "run"], {"critic": CRITICS}) if len(table) else table
@@ -344,6 +435,7 @@ class PlanningParams(NotebookParams):
     rollouts: int
     bootstrap: str
     device: str
+    robustness: bool
     first_run: int
     from_sweep: bool
 
@@ -360,85 +452,6 @@ def load_planning(p: PlanningParams, out: Path) -> PlanningResult:
     return PlanningResult(returns, diagnostics, seconds)
 
 
-def tune_critic_lr(
-    env_id: str,
-    critic: str = "model_free",
-    episodes: int | None = None,
-    runs_per_lr: int = TUNING_RUNS_PER_LR,
-    horizon: int = TUNING_HORIZON,
-    progress: bool = True,
-) -> pd.DataFrame:
-    """Sweep the appendix's critic step sizes for one critic as one population, on tuning seeds only.
-
-    Returns, per step size, the mean return over all episodes (area under the learning curve,
-    the selection criterion), its standard error over runs, and the mean over the last quarter.
-    """
-    lrs = APPENDIX[env_id].critic_lrs
-    episodes = episodes or TUNING_EPISODES[env_id]
-    n = 0 if critic == "model_free" else horizon
-    per_run = [lr for lr in lrs for _ in range(runs_per_lr)]
-    cfg = PlanningConfig(
-        env_id=env_id, critic=critic, horizons=(n,), runs=len(per_run), episodes=episodes, seed=TUNING_SEED
-    )
-    df = run_planning(cfg, progress, critic_lr=per_run).returns
-    df["critic_lr"] = [per_run[r] for r in df["run"]]
-    per_run_auc = df.groupby(["critic_lr", "run"])["return"].mean()
-    late = df[df["episode"] >= episodes * 3 // 4].groupby(["critic_lr", "run"])["return"].mean()
-    table = pd.DataFrame(
-        {
-            "auc": per_run_auc.groupby("critic_lr").mean(),
-            "auc_sem": per_run_auc.groupby("critic_lr").sem(),
-            "final": late.groupby("critic_lr").mean(),
-        }
-    ).reset_index()
-    return table.assign(env_id=env_id, critic=critic, horizon=n, episodes=episodes, runs=runs_per_lr, seed=TUNING_SEED)[
-        ["env_id", "critic", "horizon", "critic_lr", "auc", "auc_sem", "final", "episodes", "runs", "seed"]
-    ]
-
-
-REWARD_CHECK_LRS = (0.1, 0.01, 0.001)  # the appendix's 0.1 (Cart Pole, Acrobot) and two smaller ones
-REWARD_CHECK_RUNS = 4
-
-
-def reward_lr_check(
-    env_id: str,
-    lrs: Sequence[float] = REWARD_CHECK_LRS,
-    episodes: int | None = None,
-    runs: int = REWARD_CHECK_RUNS,
-    progress: bool = True,
-) -> pd.DataFrame:
-    """Does the appendix's reward step size train under Adam? The reward model's held-out error
-    (on each episode before it trains on it) at each step size, one-step planning at n = 1, tuning seeds."""
-    episodes = episodes or TUNING_EPISODES[env_id] // 2
-    rows = []
-    for lr in lrs:
-        cfg = PlanningConfig(
-            env_id=env_id,
-            critic="one_step",
-            horizons=(1,),
-            runs=runs,
-            episodes=episodes,
-            reward_lr=lr,
-            seed=TUNING_SEED,
-        )
-        d = run_planning(cfg, progress).diagnostics
-        late = d[d["episode"] >= episodes // 2]
-        rows.append(
-            {
-                "env_id": env_id,
-                "reward_lr": lr,
-                "appendix": lr == APPENDIX[env_id].reward_lr,
-                "reward_mse_second_half": late["reward_mse"].mean(),
-                "reward_mse_max": d["reward_mse"].max(),
-                "finite": bool(d["reward_mse"].notna().all() and (d["reward_mse"] < float("inf")).all()),
-                "episodes": episodes,
-                "runs": runs,
-                "seed": TUNING_SEED,
-            }
-        )
-    return pd.DataFrame(rows)
-
-
 def _planning_blocks(p: PlanningParams, runs_per_task: int) -> list[Block]:
     """A job of 02 as sweep tasks: each population of ``populations`` (a critic over the horizons it
     shares one population for, or the multi-step model at one n) alone, its runs in blocks. Run r
@@ -450,7 +463,8 @@ def _planning_blocks(p: PlanningParams, runs_per_task: int) -> list[Block]:
         cost = sum(1 + n if critic in MODEL_CRITICS else 1 for n in horizons)  # rollouts grow with n
         name = critic if critic == "model_free" else f"{critic}-n{'_'.join(map(str, horizons))}"
         for first, count in run_blocks(p.runs, runs_per_task):
-            params = {**learner, "first_run": first, "runs": count}
+            # A block runs the primary protocol only; the robustness learners run in the merge, over all runs.
+            params = {**learner, "first_run": first, "runs": count, "robustness": False}
             blocks.append(Block(params, tables, count * p.episodes * cost, f"{name}-runs{first}-{first + count - 1}"))
     return blocks
 
@@ -469,6 +483,10 @@ class PlanningSpec(NotebookSpec):
             values = getattr(p, name)
             if len(set(values)) != len(values):
                 raise params[name].fail(values, "values must be distinct")
+        if p.robustness:
+            for critic, hs in populations(p.critics, p.horizons):
+                for n in hs:
+                    learner_critic_lr(p.env_id, critic, n)  # a horizon without a tuned step size fails here
         return p
 
 
@@ -484,6 +502,11 @@ SPEC = PlanningSpec(
         Param("rollouts", "int", "K, model rollouts averaged per target (Algorithm 1)", minimum=1),
         Param("bootstrap", "str", "gamma_n: γⁿ Q̂(sₙ,aₙ) (correct); paper: γⁿ⁻¹ as printed", BOOTSTRAPS),
         CONTROL_DEVICE_PARAM,
+        Param(
+            "robustness",
+            "bool",
+            "also run every learner at its own tuned step size (needs the tuned horizons 1, 3, 10)",
+        ),
         *BLOCK_PARAMS,
     ),
     presets={
@@ -492,11 +515,12 @@ SPEC = PlanningSpec(
             env_id="CartPole-v1",
             runs=2,
             episodes=3,
-            horizons=[1, 2],
+            horizons=[1, 3],
             critics=list(CRITICS),
             rollouts=1,
             bootstrap="gamma_n",
             device="cpu",
+            robustness=True,
             first_run=0,
             from_sweep=False,
         ),
@@ -510,6 +534,7 @@ SPEC = PlanningSpec(
             rollouts=1,
             bootstrap="gamma_n",
             device="cpu",
+            robustness=True,
             first_run=0,
             from_sweep=False,
         ),
@@ -523,6 +548,7 @@ SPEC = PlanningSpec(
             rollouts=1,
             bootstrap="gamma_n",
             device="cpu",
+            robustness=False,
             first_run=0,
             from_sweep=False,
         ),
@@ -548,44 +574,3 @@ def planning_config(p: PlanningParams) -> dict[str, Any]:
         first_run=p.first_run,
         device=resolve_device(p.device),
     )
-
-
-def tuned_step_sizes(env_id: str) -> pd.DataFrame:
-    """The critic step sizes 02 uses for ``env_id``, and the committed tuning evidence behind each
-    (outputs/tuning/planning/critic_lr_<env>_<critic>.csv), or NaN where none is committed."""
-    rows = []
-    for critic, lr in PLANNING_CRITIC_LR[env_id].items():
-        path = tuning_path(env_id, critic)
-        row = {"critic": critic, "critic_lr": lr, "evidence": str(path.relative_to(repo_root()))}
-        if path.exists():
-            t = pd.read_csv(path)
-            best = t.loc[t["auc"].idxmax()]
-            row.update(
-                best_in_sweep=float(best["critic_lr"]),
-                best_auc=float(best["auc"]),
-                tuned_at_horizon=int(best["horizon"]),
-                tuning_episodes=int(best["episodes"]),
-            )
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def tuning_dir() -> Path:
-    """The committed tuning evidence: outputs/tuning/ of the checkout (not $PAPERLIB_OUTPUT_ROOT)."""
-    return repo_root() / "outputs" / "tuning"
-
-
-def tuning_path(env_id: str, critic: str) -> Path:
-    """Where the committed tuning table of one (domain, critic) lives."""
-    return tuning_dir() / "planning" / f"critic_lr_{env_id}_{critic}.csv"
-
-
-def reward_lr_path(env_id: str) -> Path:
-    """Where the committed reward step-size check of one domain lives."""
-    return tuning_dir() / f"reward_lr_{env_id}.csv"
-
-
-def reward_lr_evidence(env_id: str) -> pd.DataFrame:
-    """The committed reward step-size check of ``env_id`` (``reward_lr_path``), if any."""
-    path = reward_lr_path(env_id)
-    return pd.read_csv(path) if path.exists() else pd.DataFrame()

@@ -8,9 +8,9 @@ from typing import Mapping
 
 import pandas as pd
 
-from . import claims
+from . import claims, previous_rules
 from .config import PRESETS, NotebookSpec
-from .results import atomic_write, save_csv
+from .results import atomic_write, read_meta, save_csv
 
 # The per-unit summaries each notebook writes (in its folder, or in each domain's subfolder), by table name.
 SUMMARIES: dict[str, dict[str, str]] = {
@@ -19,7 +19,8 @@ SUMMARIES: dict[str, dict[str, str]] = {
         for name in ("composition_summary", "compounding_error", "bootstrap_fixed_points", "termination")
     },
     "01_accuracy": {"auc_runs": "auc_runs.csv"},
-    "02_planning": {"auc_runs": "auc_runs.csv"},
+    # auc_runs_per_learner: the robustness protocol's learners (each its own tuned step size)
+    "02_planning": {"auc_runs": "auc_runs.csv", "auc_runs_per_learner": "auc_runs_per_learner.csv"},
     "03_breakout": {"episode_errors": "episode_errors.csv"},
 }
 # (notebook, our figure, the paper's figure it corresponds to). The paper's source holds no images.
@@ -29,11 +30,12 @@ FIGURES: tuple[tuple[str, str, str], ...] = (
         "01_accuracy",
         "accuracy.png",
         "Fig. 3: error of the one-step (column 1) and multi-step model (column 2) "
-        "by episode and horizon, and AUC against horizon (column 3); 50 runs",
+        "by episode and horizon, and AUC against horizon (column 3)",
     ),
     ("01_accuracy", "accuracy_by_stage.png", "(not in the paper) the long-horizon comparison by stage of training"),
     ("02_planning", "returns.png", "Fig. 4, columns 1-2: return of actor-critic planning with each model"),
-    ("02_planning", "auc.png", "Fig. 4, column 3: return AUC against horizon; 50 runs"),
+    ("02_planning", "auc.png", "Fig. 4, column 3: return AUC against horizon"),
+    ("02_planning", "step_sizes.png", "(not in the paper) return AUC against critic step size on the tuning seeds"),
     ("03_breakout", "breakout_error_by_horizon.png", "Fig. 5: held-out frame error against horizon"),
     ("03_breakout", "breakout_examples.png", "Fig. 6: input, true frame, one-step and multi-step 10-step predictions"),
     (
@@ -42,6 +44,7 @@ FIGURES: tuple[tuple[str, str, str], ...] = (
         "(Fig. 6 as numbers, not in the paper) where the predictions put the paddle and the ball",
     ),
 )
+TUNING_FIGURES = {"step_sizes.png"}  # drawn from the tuning sweeps: their sizes are in the panels, not the run's
 VERSIONS = ("torch", "numpy", "scipy", "pandas", "gymnasium", "ale-py", "papermill", "matplotlib")
 
 
@@ -63,18 +66,117 @@ def claims_table(summaries: Mapping[str, Mapping[str, pd.DataFrame]]) -> pd.Data
     return pd.concat([claims.evaluate(nb, summaries.get(nb, {})) for nb in claims.NOTEBOOKS], ignore_index=True)
 
 
+def robustness_table(summaries: Mapping[str, Mapping[str, pd.DataFrame]]) -> pd.DataFrame:
+    """Every planning claim under the robustness protocol (each learner its own tuned step size), from
+    ``auc_runs_per_learner``; empty where no notebook run computed it."""
+    tables = summaries.get("02_planning", {})
+    if "auc_runs_per_learner" not in tables:
+        return pd.DataFrame(columns=claims.COLUMNS)
+    return claims.evaluate("02_planning", {"auc_runs": tables["auc_runs_per_learner"]})
+
+
+def protocols_side_by_side(table: pd.DataFrame, robust: pd.DataFrame) -> pd.DataFrame:
+    """Each planning claim row's verdict under the primary protocol (one step size per domain) beside
+    its verdict with a step size per (critic, n)."""
+    if robust.empty:
+        return pd.DataFrame()
+    cols = ["claim_id", "env_id", "estimate", "verdict"]
+    primary = table[table["notebook"] == "02_planning"][cols]
+    return primary.merge(robust[cols], on=["claim_id", "env_id"], how="left", suffixes=(" (domain)", " (per learner)"))
+
+
 def rule_changes(summaries: Mapping[str, Mapping[str, pd.DataFrame]], table: pd.DataFrame) -> pd.DataFrame:
-    """The verdicts of the rules the claims replaced, beside today's verdict for the same claim and domain."""
-    parts = [
-        claims.previous_verdicts(nb, summaries[nb])
-        for nb in ("01_accuracy", "02_planning")
-        if "auc_runs" in summaries.get(nb, {})
-    ]
-    old = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+    """The verdicts of the rules the claims replaced, beside today's verdict for the same claim and
+    domain, and why each rule was replaced."""
+    parts = [previous_rules.previous_verdicts(nb, summaries.get(nb, {})) for nb in claims.NOTEBOOKS]
+    old = pd.concat([p for p in parts if len(p)], ignore_index=True) if any(len(p) for p in parts) else pd.DataFrame()
     if old.empty:
         return old
     now = table[["claim_id", "env_id", "verdict"]].rename(columns={"verdict": "verdict now"})
-    return old.rename(columns={"verdict": "verdict then"}).merge(now, on=["claim_id", "env_id"], how="left")
+    old = old.rename(columns={"verdict": "verdict then"}).merge(now, on=["claim_id", "env_id"], how="left")
+    return old[["claim_id", "env_id", "rule", "verdict then", "verdict now", "why"]]
+
+
+# The claims a notebook's headline speaks of, in order (the others are in the table).
+HEADLINE_CLAIMS: dict[str, tuple[str, ...]] = {
+    "01_accuracy": ("accuracy.long_horizon.all", "accuracy.acrobot_short.all"),
+    "02_planning": (
+        "planning.multi_beats_td0",
+        "planning.multi_beats_nstep",
+        "planning.multi_beats_one_step",
+        "planning.inverted_u",
+    ),
+    "03_breakout": ("breakout.one_step_degrades", "breakout.multi_step_lower", "breakout.paddle_multi_closer"),
+}
+_DOMAIN = {"CartPole-v1": "Cart Pole", "Acrobot-v1": "Acrobot", "LunarLander-v3": "Lunar Lander"}
+
+
+def headlines(table: pd.DataFrame) -> dict[str, str]:
+    """One plain sentence per notebook, written from the claims table: what holds, where."""
+    out = {}
+    theory = table[table["notebook"] == "00_theory"]
+    if len(theory):
+        ok = int((theory["verdict"] == "holds").sum())
+        out["00_theory"] = f"{ok} of {len(theory)} exact checks of the derivations hold."
+    for notebook, ids in HEADLINE_CLAIMS.items():
+        t = table[table["notebook"] == notebook]
+        if t.empty or set(t["verdict"]) == {"missing"}:
+            out[notebook] = "no results yet."
+            continue
+        parts = []
+        for claim_id in ids:
+            rows = t[t["claim_id"] == claim_id]
+            if rows.empty:
+                continue
+            by: dict[str, list[str]] = {}
+            for r in rows.itertuples():
+                by.setdefault(r.verdict, []).append(_DOMAIN.get(r.env_id, ""))
+            where = "; ".join(f"{v} on {', '.join(ds)}" if all(ds) else v for v, ds in by.items())
+            text = rows.iloc[0]["description"]
+            parts.append(f"{text[0].upper()}{text[1:]} — {where}")
+        units, unit = int(t["runs"].max()), t["unit"].iloc[0]
+        grid = t["detail"].fillna("").str.extract(r"(\d+) seeds x (\d+) episodes").dropna()
+        size = (
+            f"{units} runs per learner"
+            if unit == "run"
+            else f"{grid.iloc[0, 0]} training seeds x {grid.iloc[0, 1]} held-out episodes"
+            if len(grid)
+            else f"{units} units"
+        )
+        out[notebook] = ". ".join(parts) + f". ({size}.)"
+    return out
+
+
+def headline_markdown(table: pd.DataFrame, preset: str) -> str:
+    """The headlines as a markdown list, one line per notebook."""
+    return "\n".join(f"- **{nb}** ({preset} preset): {text}" for nb, text in headlines(table).items())
+
+
+def figure_sizes(path: Path, preset: str) -> str:
+    """A caption's sizes, read from the parameters recorded beside the summary next to a figure, with
+    the paper's beside them (it states 50 runs for Figs. 3-4 and 100 training episodes for Breakout)."""
+    for name in ("auc_runs.csv", "episode_errors.csv"):
+        params = read_meta(path.parent / name).get("params", {})
+        if params:
+            break
+    else:
+        return ""
+    if "max_horizon" in params and "runs" in params:  # 01_accuracy
+        ours = f"{params['runs']} runs, {params['episodes']} episodes, h = 1..{params['max_horizon']}"
+        paper = "the paper: 50 runs; episodes and horizons not stated"
+    elif "horizons" in params:  # 02_planning
+        hs = ", ".join(map(str, params["horizons"]))
+        ours = f"{params['runs']} runs, {params['episodes']} episodes, n = {hs}"
+        paper = "the paper: 50 runs; episodes and horizons not stated"
+    elif "train_steps" in params:  # 03_breakout
+        ours = (
+            f"{params['seeds']} seeds, {params['episodes']} training and {params['test_episodes']} held-out "
+            f"episodes, {params['frame_size']} frames, {params['train_steps']} updates, h = 1..{params['max_horizon']}"
+        )
+        paper = "the paper: 100 training episodes at 210x160; held-out size and updates not stated"
+    else:
+        return ""
+    return f"{preset} preset: {ours} ({paper})"
 
 
 def timings(base: Path) -> pd.DataFrame:
@@ -130,46 +232,82 @@ def summary_table(table: pd.DataFrame) -> str:
 
 
 README_BEGIN, README_END = "<!-- claims:begin -->", "<!-- claims:end -->"
+HEADLINES_BEGIN, HEADLINES_END = "<!-- headlines:begin -->", "<!-- headlines:end -->"
 
 
-def with_readme_table(readme: str, table: pd.DataFrame) -> str:
-    """``readme`` with the text between its claims markers replaced by ``summary_table(table)``."""
-    head, rest = readme.split(README_BEGIN, 1)
-    _, tail = rest.split(README_END, 1)
-    return f"{head}{README_BEGIN}\n{summary_table(table)}\n{README_END}{tail}"
+def _between(text: str, begin: str, end: str, new: str) -> str:
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{begin}\n{new}\n{end}{tail}"
 
 
-def markdown(preset: str, table: pd.DataFrame, changes: pd.DataFrame, times: pd.DataFrame, base: Path) -> str:
-    """REPORT.md: the claims table, the rule changes, our figures beside the paper's captions, timings, versions."""
+def with_readme_table(readme: str, table: pd.DataFrame, preset: str = "quick") -> str:
+    """``readme`` with its headlines and its verdict table (between their markers) written from ``table``."""
+    readme = _between(readme, HEADLINES_BEGIN, HEADLINES_END, headline_markdown(table, preset))
+    return _between(readme, README_BEGIN, README_END, summary_table(table))
+
+
+RULE_TEXT = (
+    "A statistical claim *holds* when the 95% interval of its statistic (the `method` column: a "
+    "studentized bootstrap over runs; an intersection-union of such bounds where the best of several "
+    "learners is compared, Bonferroni-corrected for that choice; a two-factor bootstrap over training "
+    "seeds and held-out episodes for Breakout) lies on the paper's side of zero, is *contradicted* when it "
+    "lies on the other side, and is *undecided* otherwise; it is *not testable* with fewer than "
+    f"{claims.MIN_UNITS} units, no spread, or a failed gate (Breakout's comparisons need both models "
+    "trained), and *missing* where the notebook's results are absent. The theory notebook's claims are "
+    "exact checks: the largest or smallest value against a tolerance (estimate = interval = that value)."
+)
+
+
+def markdown(
+    preset: str,
+    table: pd.DataFrame,
+    changes: pd.DataFrame,
+    times: pd.DataFrame,
+    base: Path,
+    robust: pd.DataFrame | None = None,
+) -> str:
+    """REPORT.md: headlines, the claims table, the robustness protocol, the rule changes, our figures beside
+    the paper's captions, timings, versions."""
     counts = table["verdict"].value_counts()
     parts = [
         f"# Reproduction report, preset `{preset}`",
         "Asadi, Cater, Misra & Littman (2018), *Towards a Simple Approach to Multi-step Model-based RL*. "
         "Written by `notebooks/04_report.ipynb` from the summaries the other notebooks wrote; "
         "every claim's statistic and rule are in `paperlib/claims.py`.",
-        "Verdicts: " + ", ".join(f"{v} {counts.get(v, 0)}" for v in claims.VERDICTS) + ". "
-        "A statistical claim *holds* when the bootstrap interval of its statistic (95%, or wider where a "
-        "best horizon was selected: the `level` column of claims.csv) lies on the paper's side of zero, is "
-        "*contradicted* when it lies on the other side, and is *undecided* otherwise; with fewer than "
-        f"{claims.MIN_UNITS} units it is *not testable*, and *missing* where the notebook's results are "
-        "absent. The theory notebook's claims are exact checks: the largest or smallest value against a "
-        "tolerance (estimate = interval = that value).",
+        "## Headlines",
+        headline_markdown(table, preset),
+        "Verdicts: " + ", ".join(f"{v} {counts.get(v, 0)}" for v in claims.VERDICTS) + ". " + RULE_TEXT,
         "## Claims",
         _md_table(verdict_table(table)),
     ]
+    side = protocols_side_by_side(table, robust if robust is not None else pd.DataFrame())
+    if not side.empty:
+        parts += [
+            "## Planning verdicts with a step size per learner (robustness)",
+            "The primary protocol gives every critic at every horizon its domain's one critic step size (the paper "
+            "varied only the type of update). Here each (critic, n) has its own best step size on tuning seeds "
+            "(`paperlib.tuning`, committed in `outputs/tuning/planning/`); a verdict that differs between the two "
+            "columns depends on the step size.",
+            _md_table(side),
+        ]
     if not changes.empty:
         parts += [
             "## Verdicts under the rules these replaced",
             "Kept beside today's verdicts because the rules changed after earlier results were seen "
-            "(`paperlib.claims.previous_verdicts` states each old rule).",
+            "(`paperlib.previous_rules` states each old rule; `why` says why it was replaced).",
             _md_table(changes),
         ]
     parts.append("## Figures: ours, with the paper's captions (its source holds no images)")
     for notebook, caption, found in figure_paths(base):
         parts.append(f"**{notebook} · {caption}**")
-        parts += [f"![{notebook} {f.parent.name}]({f.relative_to(base).as_posix()})" for f in found] or [
-            "*missing: the notebook has not written this figure for this preset.*"
-        ]
+        for f in found:
+            sizes = figure_sizes(f, preset) if f.name not in TUNING_FIGURES else ""
+            parts.append(f"![{notebook} {f.parent.name}]({f.relative_to(base).as_posix()})")
+            if sizes:
+                parts.append(f"*{f.parent.name if f.parent.name != notebook else notebook}: {sizes}*")
+        if not found:
+            parts.append("*missing: the notebook has not written this figure for this preset.*")
     parts += [
         "## Time per notebook run",
         _md_table(times) if len(times) else "*no timings recorded*",
@@ -185,8 +323,11 @@ def write_report(base: str | Path, preset: str) -> tuple[pd.DataFrame, Path]:
     base = Path(base)
     summaries = load_summaries(base)
     table = claims_table(summaries)
-    text = markdown(preset, table, rule_changes(summaries, table), timings(base), base)
+    robust = robustness_table(summaries)
+    text = markdown(preset, table, rule_changes(summaries, table), timings(base), base, robust)
     save_csv(table, base / "claims.csv", {"preset": preset})
+    if not robust.empty:
+        save_csv(robust, base / "claims_per_learner_lr.csv", {"preset": preset, "protocol": "per learner"})
     path = atomic_write(base / "REPORT.md", lambda tmp: tmp.write_text(text))
     return table, path
 

@@ -318,6 +318,7 @@ def _episodes(ratios: dict, episodes: int = 4) -> pd.DataFrame:
                             paddle_error=r,
                             ball_error=r,
                             ball_found_rate=1 - r / 2,
+                            ball_shown_rate=1.0,
                         )
                     )
     return pd.DataFrame(rows)
@@ -339,9 +340,15 @@ def test_trained_check_and_summaries_are_per_seed():
     s = V.summarise(eps).set_index(["model", "horizon"])
     assert s.loc[("one_step", 1), "mean"] == pytest.approx(1e-4 * 0.55 * 2.5)
     assert s.loc[("one_step", 1), "runs"] == 4 and (s["seeds"] == 2).all()
+    # Per seed: seed 7's one-step model is not trained, so its comparisons are not testable (and so are
+    # those on all seeds); seed 0's are, once its log ratio varies over episodes.
+    eps.loc[eps["model"] == "multi_step", "mse"] *= 1 + 0.01 * eps.loc[eps["model"] == "multi_step", "episode"]
     by_seed = V.claims_by_seed(eps)
     assert list(by_seed["verdict"].columns) == ["all", 0, 7]
-    assert by_seed.loc["breakout.multi_step_lower", ("estimate", 7)] == pytest.approx(np.log(2))
+    assert by_seed.loc["breakout.multi_step_lower", ("verdict", 7)] == "not testable"
+    assert by_seed.loc["breakout.multi_step_lower", ("verdict", "all")] == "not testable"
+    expected = np.mean([np.log(0.3 / (0.2 * (1 + 0.01 * e))) for e in range(4)])
+    assert by_seed.loc["breakout.multi_step_lower", ("estimate", 0)] == pytest.approx(expected)
 
 
 # ---------------------------------------------------------------------------------- notebook

@@ -45,3 +45,17 @@ def test_position_error_is_zero_for_a_perfect_prediction_and_large_for_copying_t
     assert by_h[1] > 3.0 and by_h[5] > 2 * by_h[1]  # the ball moves several pixels a step
     blank = O.position_errors(np.zeros_like(frames), frames)
     assert not blank["ball_found"].any() and blank["ball_in_true"].mean() > 0.5
+
+
+@pytest.mark.parametrize("shape", [(1, 210, 160), (1, 64, 64)])
+def test_copying_the_last_frame_does_not_find_a_moving_ball(episode, shape):
+    """A ball counts as found only within FOUND_WITHIN native pixels of the true one: copying the last frame
+    shows a ball (the old count found it) but, at h >= 3, almost never where the ball now is."""
+    frames = B.resize_frames(episode[0], shape)
+    for h in (3, 5, 10):
+        copy = O.position_errors(frames[:-h], frames[h:])
+        balls = copy["ball_in_true"]
+        assert copy["ball_shown"][balls].mean() > 0.8  # a ball is shown: the input frame's
+        assert copy["ball_found"][balls].mean() <= 0.05, h
+    perfect = O.position_errors(frames, frames)
+    assert perfect["ball_found"].equals(perfect["ball_in_true"])

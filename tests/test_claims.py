@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from paperlib import claims, report
+from paperlib import claims, previous_rules, report
 from paperlib.config import repo_root
 from paperlib.stats import bootstrap_ci, iqm, performance_profile, stratified_iqm_ci
 
@@ -50,9 +50,9 @@ def test_long_horizon_claim_holds_fails_or_is_undecided(ratio, spread, expected)
 
 
 def test_long_horizon_statistic_is_the_per_run_mean_log_ratio_over_h_above_half():
-    auc = accuracy_runs("CartPole-v1", lambda h: 1.0 if h > 10 else -3.0, noise=0.0)
+    auc = accuracy_runs("CartPole-v1", lambda h: 1.0 if h > 10 else -3.0, noise=0.01)
     row = claims.evaluate("01_accuracy", {"auc_runs": auc}).query("claim_id == 'accuracy.long_horizon.all'").iloc[0]
-    assert row.estimate == pytest.approx(1.0) and row.low == pytest.approx(1.0) and row.runs == RUNS
+    assert row.estimate == pytest.approx(1.0, abs=0.01) and row.low > 0.98 and row.runs == RUNS
     assert "11..20" in row.detail
 
 
@@ -63,7 +63,7 @@ def test_acrobot_short_range_can_hold_when_one_step_is_better_there():
     assert v[("accuracy.acrobot_short.all", "Acrobot-v1")] == "holds"
     assert v[("accuracy.long_horizon.all", "Acrobot-v1")] == "holds"
     # ...which the old rule, h = 1 alone, could not see.
-    old = claims.previous_verdicts("01_accuracy", {"auc_runs": auc}).set_index(["claim_id", "rule"])["verdict"]
+    old = previous_rules.previous_verdicts("01_accuracy", {"auc_runs": auc}).set_index(["claim_id", "rule"])["verdict"]
     assert old[("accuracy.acrobot_short.all", "1-2: one-step significantly better at h = 1")] == "does not hold"
     assert claims.short_horizons(20) == [2, 3, 4, 5] and claims.short_horizons(5) == []
     # The short-range claim is Acrobot's alone.
@@ -85,6 +85,9 @@ def planning_runs(env_id: str, means: dict[tuple[str, int], float], spread: floa
 
 PLANNING = {
     ("model_free", 0): 10,
+    ("model_free_nstep", 1): 10,
+    ("model_free_nstep", 3): 12,
+    ("model_free_nstep", 10): 9,
     ("one_step", 1): 11,
     ("one_step", 3): 6,
     ("one_step", 10): 4,
@@ -96,77 +99,225 @@ PLANNING = {
 
 def test_planning_claims_on_known_data():
     v = verdicts("02_planning", {"auc_runs": planning_runs("CartPole-v1", PLANNING)})
-    assert v[("planning.multi_beats_model_free", "CartPole-v1")] == "holds"
-    assert v[("planning.multi_beats_one_step", "CartPole-v1")] == "holds"
-    assert v[("planning.one_step_below_model_free", "CartPole-v1")] == "holds"
-    assert v[("planning.inverted_u", "CartPole-v1")] == "holds"
+    for claim in (
+        "multi_beats_td0",
+        "multi_beats_nstep",
+        "multi_beats_best_model_free",
+        "multi_beats_one_step",
+        "multi_beats_one_step.reading_b",
+        "one_step_below_td0",
+        "one_step_below_nstep",
+        "inverted_u",
+    ):
+        assert v[(f"planning.{claim}", "CartPole-v1")] == "holds", claim
+    assert v[("planning.one_step_best_beats_td0", "CartPole-v1")] == "undecided"  # 11 vs 10 at n = 1, spread 1
     flat = {k: 10.0 for k in PLANNING}
     v = verdicts("02_planning", {"auc_runs": planning_runs("CartPole-v1", flat, spread=3.0)})
     assert set(v.values()) == {"undecided"}
     rising = {**PLANNING, ("multi_step", 10): 40, ("one_step", 3): 30, ("one_step", 10): 30}
     v = verdicts("02_planning", {"auc_runs": planning_runs("CartPole-v1", rising)})
     assert v[("planning.inverted_u", "CartPole-v1")] == "contradicted"
-    assert v[("planning.one_step_below_model_free", "CartPole-v1")] == "contradicted"
+    assert v[("planning.one_step_below_td0", "CartPole-v1")] == "contradicted"
+    assert v[("planning.one_step_best_beats_best_model_free", "CartPole-v1")] == "holds"
 
 
 def test_planning_scope_and_selection():
-    auc = planning_runs("Acrobot-v1", PLANNING, spread=0.0)
+    auc = planning_runs("Acrobot-v1", PLANNING, spread=0.01)
     t = claims.evaluate("02_planning", {"auc_runs": auc}).set_index("claim_id")
-    assert t.loc["planning.multi_beats_one_step", "estimate"] == pytest.approx(20 - 4)  # Acrobot: n = 10 only
-    assert t.loc["planning.multi_beats_model_free", "estimate"] == pytest.approx(20)  # best n = 3
-    assert t.loc["planning.multi_beats_model_free", "level"] == pytest.approx(1 - 0.05 / 3)  # Bonferroni
+    est = lambda claim: t.loc[f"planning.{claim}", "estimate"]  # noqa: E731
+    assert est("multi_beats_one_step") == pytest.approx(20 - 4, abs=0.02)  # Acrobot: n = 10 only
+    assert "planning.multi_beats_one_step.reading_b" not in t.index  # reading B exempts Acrobot
+    assert est("multi_beats_td0") == pytest.approx(20, abs=0.02)  # best n = 3
+    assert t.loc["planning.multi_beats_td0", "level"] == pytest.approx(1 - 0.05 / 3)  # Bonferroni over n
+    assert est("multi_beats_best_model_free") == pytest.approx(30 - 12, abs=0.02)  # vs the n-step return at n = 3
+    assert est("one_step_below_td0") == pytest.approx((6 + 4) / 2 - 10, abs=0.02)  # n >= 2 only
+    assert est("inverted_u") == pytest.approx(30 - 20, abs=0.02)  # the smaller of the two mean differences
+    # A paired difference that is the same in every run (a run effect shared by every learner, no noise)
+    # has no spread to estimate: not testable, never a zero-width interval that holds.
+    paired = planning_runs("Acrobot-v1", PLANNING, spread=0.0)
+    paired["auc"] += paired["run"]
+    t = claims.evaluate("02_planning", {"auc_runs": paired}).set_index("claim_id")
+    assert t.loc["planning.multi_beats_nstep", "verdict"] == "not testable"
 
 
-def breakout_episodes(one, multi, copy, episodes: int = 6, noise: float = 0.05) -> pd.DataFrame:
-    """Per-episode errors where a model's pixel error is f(h); its paddle error and ball-found rate
-    follow the pixel error (a worse frame places the objects worse)."""
+def test_inverted_u_is_a_difference_of_means_not_a_mean_of_minima():
+    # Two interior-vs-end differences with opposite signs run by run, each zero on average: a mean of
+    # per-run minima would be negative; the smaller of the two mean differences is about zero.
+    rng = np.random.default_rng(4)
+    noise = rng.normal(0.0, 5.0, RUNS)
+    rows = [
+        dict(env_id="CartPole-v1", critic="multi_step", horizon=h, run=r, auc=auc)
+        for r in range(RUNS)
+        for h, auc in ((1, 10 + noise[r]), (3, 10.0), (10, 10 - noise[r]))
+    ]
+    row = (
+        claims.evaluate("02_planning", {"auc_runs": pd.DataFrame(rows)})
+        .set_index("claim_id")
+        .loc["planning.inverted_u"]
+    )
+    assert abs(row["estimate"]) < 1.5 and row["verdict"] == "undecided"
+    per_run_min = np.minimum(-noise, noise).mean()
+    assert per_run_min < -2.5
+
+
+def null_planning(env_id: str, runs: int, horizons: list[int], rng, peak: float = 0.0) -> pd.DataFrame:
+    """Every learner the same expected AUC (a run effect shared by all, plus unit normal noise); with
+    ``peak``, the multi-step critic at the middle horizon higher by that many noise SDs."""
+    learners = [("model_free", 0)] + [(c, n) for c in ("model_free_nstep", "one_step", "multi_step") for n in horizons]
+    effect = rng.normal(0.0, 1.0, runs)
+    mid = horizons[len(horizons) // 2]
+    return pd.concat(
+        pd.DataFrame(
+            {
+                "env_id": env_id,
+                "critic": c,
+                "horizon": n,
+                "run": np.arange(runs),
+                "auc": effect + rng.normal(0.0, 1.0, runs) + (peak if (c, n) == ("multi_step", mid) else 0.0),
+            }
+        )
+        for c, n in learners
+    )
+
+
+QUICK_HORIZONS, PAPER_HORIZONS = [1, 3, 10], [1, 2, 3, 5, 7, 10]
+DATASETS = 200
+
+
+@pytest.mark.parametrize(
+    "runs,horizons,domains",
+    [
+        (10, QUICK_HORIZONS, ("CartPole-v1", "Acrobot-v1")),
+        (50, PAPER_HORIZONS, ("CartPole-v1", "Acrobot-v1")),
+        (10, PAPER_HORIZONS, ("CartPole-v1",)),
+        (50, QUICK_HORIZONS, ("CartPole-v1",)),
+    ],
+)
+def test_planning_rules_rarely_decide_when_there_is_no_effect(runs, horizons, domains):
+    """With no effect anywhere, each planning claim gives a verdict (holds or contradicted) in at most
+    about 5% of simulated data sets (the 95% rule: 2.5% on each side for a plain difference; less where a
+    best learner is chosen). 2,000 resamples per interval instead of the claims' 9,999, for time."""
+    rng = np.random.default_rng(runs + len(horizons))
+    decided: dict[tuple[str, str], int] = {}
+    for _ in range(DATASETS):
+        auc = pd.concat([null_planning(env_id, runs, horizons, rng) for env_id in domains])
+        for r in claims.evaluate("02_planning", {"auc_runs": auc}, resamples=2000).itertuples():
+            assert r.verdict != "not testable"
+            decided[(r.claim_id, r.env_id)] = decided.get((r.claim_id, r.env_id), 0) + (
+                r.verdict in ("holds", "contradicted")
+            )
+    rates = {k: v / DATASETS for k, v in decided.items()}
+    assert len(rates) == 10 * len(domains) - ("Acrobot-v1" in domains)  # reading B has no Acrobot row
+    per_claim = pd.Series(rates).groupby(level=0).mean()  # over the domains simulated
+    # About 5%: every claim at most 7.5% over its domains (5% plus about two Monte Carlo standard errors
+    # at 200-400 data sets), no row above 10%, and 5% at most on average.
+    assert per_claim.max() <= 0.075 and max(rates.values()) <= 0.10, rates
+    assert per_claim.mean() <= 0.05, per_claim
+
+
+@pytest.mark.parametrize("runs,horizons,peak", [(10, QUICK_HORIZONS, 2.0), (50, PAPER_HORIZONS, 1.0)])
+def test_a_true_inverted_u_is_found(runs, horizons, peak):
+    """The multi-step critic at the middle horizon ``peak`` noise SDs above every other horizon: the
+    inverted U holds in most data sets (10 runs: 2 SD; 50 runs, four interior horizons to choose from: 1 SD)."""
+    rng = np.random.default_rng(3)
+    found = 0
+    for _ in range(DATASETS // 2):
+        auc = null_planning("CartPole-v1", runs, horizons, rng, peak=peak)
+        row = (
+            claims.evaluate("02_planning", {"auc_runs": auc}, resamples=2000)
+            .set_index("claim_id")
+            .loc["planning.inverted_u"]
+        )
+        found += row["verdict"] == "holds"
+    assert found / (DATASETS // 2) >= 0.75
+
+
+def crossed_breakout(one, multi, copy, seeds: int = 3, episodes: int = 8, noise: float = 0.05) -> pd.DataFrame:
+    """Per seed and held-out episode errors where a model's pixel error is f(h), times a seed effect
+    and an episode effect; its paddle error and ball-found rate follow the pixel error."""
     rng = np.random.default_rng(2)
+    seed_effect, episode_effect = np.exp(0.1 * rng.normal(size=seeds)), np.exp(0.1 * rng.normal(size=episodes))
     rows = []
-    for e in range(episodes):
-        for h in range(1, 11):
-            for m, f in (("one_step", one), ("multi_step", multi), ("copy_last", copy)):
-                mse = f(h) * np.exp(noise * rng.normal())
-                rows.append(
-                    dict(
-                        episode=e,
-                        model=m,
-                        horizon=h,
-                        mse=mse,
-                        paddle_error=1e4 * mse,
-                        ball_found_rate=float(np.exp(-1e3 * mse)),
-                        ball_error=1e4 * mse,
+    for s in range(seeds):
+        for e in range(episodes):
+            for h in range(1, 11):
+                for m, f in (("one_step", one), ("multi_step", multi), ("copy_last", copy)):
+                    k = 1.0 if m == "copy_last" else seed_effect[s]
+                    mse = f(h) * k * episode_effect[e] * np.exp(noise * rng.normal())
+                    rows.append(
+                        dict(
+                            seed=s,
+                            episode=e,
+                            model=m,
+                            horizon=h,
+                            mse=mse,
+                            paddle_error=1e4 * mse,
+                            ball_found_rate=float(np.exp(-1e3 * mse)),
+                            ball_shown_rate=1.0,
+                            ball_error=1e4 * mse,
+                        )
                     )
-                )
     return pd.DataFrame(rows)
 
 
+PAPER_LIKE = dict(one=lambda h: 1e-4 * h**2, multi=lambda h: 2e-4 + 1e-5 * h, copy=lambda h: 1e-3 * h)
+
+
 def test_breakout_claims_on_known_data():
-    paper_like = breakout_episodes(one=lambda h: 1e-4 * h**2, multi=lambda h: 2e-4 + 1e-5 * h, copy=lambda h: 1e-3 * h)
+    paper_like = crossed_breakout(**PAPER_LIKE)
     v = verdicts("03_breakout", {"episode_errors": paper_like})
     assert set(v.values()) == {"holds"}, v
     swapped = paper_like.replace({"one_step": "multi_step", "multi_step": "one_step"})
     v = verdicts("03_breakout", {"episode_errors": swapped})
-    assert v[("breakout.multi_step_lower", claims.BREAKOUT_ENV)] == "contradicted"
-    assert v[("breakout.paddle_multi_closer", claims.BREAKOUT_ENV)] == "contradicted"
-    assert v[("breakout.ball_multi_found_more", claims.BREAKOUT_ENV)] == "contradicted"
+    for claim in ("multi_step_lower", "paddle_multi_closer", "ball_multi_found_more", "multi_step_grows_slowly"):
+        assert v[(f"breakout.{claim}", claims.BREAKOUT_ENV)] == "contradicted", claim
     two = paper_like[paper_like["episode"] < 2]  # two held-out episodes are not an interval estimate
     assert set(verdicts("03_breakout", {"episode_errors": two}).values()) == {"not testable"}
+    t = claims.evaluate("03_breakout", {"episode_errors": paper_like}).set_index("claim_id")
+    assert (t["runs"] == 24).all() and t["method"].str.startswith("two-factor").all()  # 3 seeds x 8 episodes
 
 
-def test_breakout_statistic_is_per_seed_then_averaged_over_seeds_per_episode():
-    # Seed 1's one-step model is 4x worse at long horizons than seed 0's: the per-episode statistic is
-    # the mean over seeds of each seed's log ratio (log 2 and log 8: mean log 4), and the unit stays the
-    # held-out episode (6 of them, not 12 seed-episode pairs).
+def test_a_comparison_with_an_untrained_model_is_not_testable():
+    # The multi-step model's h = 1 error is 0.6x copying the last frame's: not trained (needs <= 0.5).
+    untrained = crossed_breakout(one=lambda h: 1e-4 * h**2, multi=lambda h: 6e-4 + 1e-5 * h, copy=lambda h: 1e-3 * h)
+    t = claims.evaluate("03_breakout", {"episode_errors": untrained}).set_index("claim_id")
+    for claim in ("multi_step_lower", "multi_step_grows_slowly", "paddle_multi_closer", "ball_multi_found_more"):
+        assert t.loc[f"breakout.{claim}", "verdict"] == "not testable"
+        assert "multi_step seed 0 h=1 0.6" in t.loc[f"breakout.{claim}", "detail"]
+    assert t.loc["breakout.one_step_good_early", "verdict"] == "holds"  # a claim on the one-step model alone
+
+
+def test_slow_growth_does_not_reward_a_worse_start():
+    # Both models' errors grow by the same amount from h = 1 to h = 10; the multi-step model starts twice
+    # as high. A ratio err(10)/err(1) would credit it; the absolute growth does not.
+    worse_start = crossed_breakout(
+        one=lambda h: 1e-4 + 2e-5 * h, multi=lambda h: 2e-4 + 2e-5 * h, copy=lambda h: 1e-3 * h, noise=0.02
+    )
+    t = claims.evaluate("03_breakout", {"episode_errors": worse_start}).set_index("claim_id")
+    assert t.loc["breakout.multi_step_grows_slowly", "verdict"] == "undecided"
+    assert abs(t.loc["breakout.multi_step_grows_slowly", "estimate"]) < 0.01
+    old = previous_rules.previous_verdicts("03_breakout", {"episode_errors": worse_start}).set_index("claim_id")
+    assert old.loc["breakout.multi_step_grows_slowly", "verdict"] == "holds"  # what the ratio said
+
+
+def test_breakout_statistic_is_per_seed_and_episode():
+    # Seed 1's one-step model is 4x worse at long horizons than seed 0's: the estimate is the mean over
+    # (seed, episode) units of each unit's log ratio (log 2 and log 8: mean log 4 with the seed effects
+    # cancelling in the ratio), and there are 16 units (2 seeds x 8 episodes).
     seeds = [
-        breakout_episodes(
-            one=lambda h, k=k: 1e-4 * (k if h > 5 else 1), multi=lambda h: 0.5e-4, copy=lambda h: 1e-3, noise=0.0
+        crossed_breakout(
+            one=lambda h, k=k: 1e-4 * (k if h > 5 else 1),
+            multi=lambda h: 0.5e-4,
+            copy=lambda h: 1e-3,
+            seeds=1,
+            noise=0.0,
         ).assign(seed=s)
         for s, k in ((0, 1), (1, 4))
     ]
     t = claims.evaluate("03_breakout", {"episode_errors": pd.concat(seeds)}).set_index("claim_id")
     row = t.loc["breakout.multi_step_lower"]
-    assert row["estimate"] == pytest.approx(np.log(4)) and row["runs"] == 6
-    assert "2 seed" in row["detail"]
+    assert row["estimate"] == pytest.approx(np.log(4)) and row["runs"] == 16
+    assert "2 seeds x 8 episodes" in row["detail"]
 
 
 def test_exact_rule_and_missing_tables():
@@ -194,7 +345,24 @@ def test_every_claim_has_its_record():
     assert len(ids) == len(set(ids))
     for c in claims.CLAIMS:
         assert c.paper and c.statistic and c.reads and c.direction in (">", "<") and c.rule in ("bootstrap", "exact")
+    table = claims.evaluate("02_planning", {"auc_runs": planning_runs("CartPole-v1", PLANNING)})
+    assert table["method"].isin(["studentized bootstrap", "intersection-union of studentized bootstrap bounds"]).all()
     assert claims.format_claims(claims.evaluate("03_breakout", {})).startswith("MISSING")
+
+
+def test_all_equal_or_too_few_units_are_not_testable():
+    same = accuracy_runs("CartPole-v1", lambda h: 0.5, noise=0.0)  # every run the same log ratio
+    v = verdicts("01_accuracy", {"auc_runs": same})
+    assert v[("accuracy.long_horizon.all", "CartPole-v1")] == "not testable"
+    few = accuracy_runs("CartPole-v1", lambda h: 0.5)
+    v = verdicts("01_accuracy", {"auc_runs": few[few["run"] < 2]})
+    assert v[("accuracy.long_horizon.all", "CartPole-v1")] == "not testable"
+
+
+def test_duplicate_runs_are_refused_not_averaged():
+    auc = planning_runs("CartPole-v1", PLANNING)
+    with pytest.raises(ValueError, match="appears twice"):
+        claims.evaluate("02_planning", {"auc_runs": pd.concat([auc, auc.head(1)])})
 
 
 def test_bootstrap_interval_is_seeded_and_covers_the_mean():
@@ -219,7 +387,7 @@ def test_report_lists_missing_notebooks(tmp_path):
     table, path = report.write_report(base, "quick")
     text = path.read_text()
     assert set(table.loc[table.notebook != "02_planning", "verdict"]) == {"missing"}
-    assert set(table.loc[table.notebook == "02_planning", "verdict"]) == {"holds"}
+    assert set(table.loc[table.notebook == "02_planning", "verdict"]) == {"holds", "undecided"}
     assert "missing: the notebook has not written this figure" in text and "planning.inverted_u" in text
     assert (base / "claims.csv").exists()
 
@@ -242,5 +410,11 @@ def test_committed_report_matches_its_summaries():
     text = (COMMITTED / "REPORT.md").read_text()
     for r in b.reset_index().itertuples():
         assert f"| {r.claim_id} | {r.env_id} |" in text and r.verdict in text
+    assert report.headline_markdown(again, "quick") in text
+    robust = report.robustness_table(report.load_summaries(COMMITTED))
+    if len(robust):  # the planning claims with a step size per learner, as committed
+        committed_robust = pd.read_csv(COMMITTED / "claims_per_learner_lr.csv")
+        assert committed_robust["verdict"].tolist() == robust["verdict"].tolist()
+        np.testing.assert_allclose(committed_robust["estimate"], robust["estimate"], rtol=1e-9, equal_nan=True)
     readme = (repo_root() / "README.md").read_text()
     assert report.with_readme_table(readme, again) == readme, "README's verdict table is stale"

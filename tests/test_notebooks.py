@@ -67,19 +67,21 @@ def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(smoke_reproduc
 
 
 def test_cli_tuning_with_other_settings_never_overwrites_the_committed_sweep(tmp_path, monkeypatch, capsys):
-    from paperlib.planning_experiment import reward_lr_path, tuning_path
+    from paperlib.tuning import reward_lr_path, tuning_path
 
-    committed = [tuning_path("CartPole-v1", "model_free"), reward_lr_path("CartPole-v1")]
+    committed = [tuning_path("CartPole-v1"), reward_lr_path("CartPole-v1")]
     before = [p.read_bytes() for p in committed]
     monkeypatch.setenv("PAPERLIB_OUTPUT_ROOT", str(tmp_path))
     assert main(["tune-critic", "--env-id", "CartPole-v1", "--episodes", "2", "--runs-per-lr", "1"]) == 0
     assert main(["check-reward-lr", "--env-id", "CartPole-v1", "--episodes", "2", "--runs", "1", "--lrs", "0.1"]) == 0
     assert [p.read_bytes() for p in committed] == before
-    assert (tmp_path / "tuning" / "critic_lr_CartPole-v1_model_free_2ep_1x_n3.csv").exists()
+    assert (tmp_path / "tuning" / "domain_lr_CartPole-v1_model_free_2ep_1x_n0.csv").exists()
     assert (tmp_path / "tuning" / "reward_lr_CartPole-v1_2ep_1x.csv").exists()
     with pytest.raises(SystemExit):
         main(["tune-critic", "--env-id", "CartPole-v1", "--episodes", "0"])
     assert "expected an integer >= 1" in capsys.readouterr().err
+    assert main(["tune-critic", "--env-id", "CartPole-v1", "--critic", "one_step"]) == 2  # domain: TD(0) only
+    assert "'critic' = 'one_step'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("spec", notebook_specs(), ids=lambda s: s.name)

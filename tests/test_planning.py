@@ -13,22 +13,25 @@ from conftest import run_notebook
 from paperlib.buffers import PopulationBuffer
 from paperlib.config import APPENDIX, ParameterError
 from paperlib.envs import Episodes
-from paperlib.experiments import TUNING_SEED
+from paperlib.experiments import CRITIC_LR, TUNING_SEED
 from paperlib.models import MultiStepModel, OneStepModel, TerminationModel
 from paperlib.planning import CRITICS, algorithm1_target, bootstrap_exponent, n_step_target
 from paperlib.planning_experiment import (
-    PLANNING_CRITIC_LR,
+    LEARNER_CRITIC_LR,
     SPEC,
-    TUNING_RUNS_PER_LR,
     PlanningConfig,
     PlanningExperiment,
     episode_auroc,
+    learner_critic_lr,
     populations,
+    robustness_populations,
     run_planning,
-    tuning_path,
+    run_planning_grid,
+    run_robustness,
 )
 from paperlib.rng import RunStreams, run_seeds
 from paperlib.rollout import policy_rollout, sample_multi_step, sample_one_step
+from paperlib.tuning import DOMAIN, LEARNER, PROTOCOLS, best_step_sizes, tuned_horizons, tuning_path
 
 A_MAT = np.array([[0.9, 0.2], [-0.2, 0.9]])
 B_MAT = np.array([[0.3, -0.3], [0.1, 0.2]])  # column j: the push of action j
@@ -306,7 +309,7 @@ def test_same_seed_same_numbers():
 
 
 def test_tuning_and_reported_seeds_are_disjoint():
-    tuning = set(run_seeds(TUNING_SEED, max(len(hp.critic_lrs) for hp in APPENDIX.values()) * TUNING_RUNS_PER_LR))
+    tuning = set(run_seeds(TUNING_SEED, max(p.runs_per_lr for p in PROTOCOLS.values())))
     for preset, values in SPEC.presets.items():
         reported = set(PlanningConfig(runs=values["runs"], seed=values["seed"]).slot_seeds())
         assert not tuning & reported, preset
@@ -314,13 +317,62 @@ def test_tuning_and_reported_seeds_are_disjoint():
         SPEC.resolve({"preset": "smoke", "seed": TUNING_SEED})
 
 
-def test_step_sizes_are_the_best_of_the_committed_tuning_sweeps():
-    for env_id, chosen in PLANNING_CRITIC_LR.items():
-        for critic, lr in chosen.items():
-            table = pd.read_csv(tuning_path(env_id, critic))
+def test_the_domain_step_size_is_the_best_of_its_committed_sweep():
+    """The primary protocol: TD(0)'s best return AUC over the appendix's list, every value on 20 runs of the
+    same tuning seeds at the paper preset's budget; the learner of 01_accuracy uses it too."""
+    for env_id, lr in CRITIC_LR.items():
+        table = pd.read_csv(tuning_path(env_id, "domain"))
+        assert set(table["critic_lr"]) == set(APPENDIX[env_id].critic_lrs)
+        assert (table["seed"] == TUNING_SEED).all() and (table["runs"] == DOMAIN.runs_per_lr).all()
+        assert (table["episodes"] == DOMAIN.episodes[env_id]).all() and set(table["critic"]) == {"model_free"}
+        assert best_step_sizes(table) == {0: lr}, env_id
+
+
+def test_learner_step_sizes_are_the_best_of_their_committed_sweeps():
+    for env_id, chosen in LEARNER_CRITIC_LR.items():
+        for critic in LEARNER.critics:
+            table = pd.read_csv(tuning_path(env_id, "learner", critic))
             assert set(table["critic_lr"]) == set(APPENDIX[env_id].critic_lrs)
-            assert (table["seed"] == TUNING_SEED).all()
-            assert float(table.loc[table["auc"].idxmax(), "critic_lr"]) == lr, (env_id, critic)
+            assert (table["seed"] == TUNING_SEED).all() and (table["runs"] == LEARNER.runs_per_lr).all()
+            assert tuple(sorted(set(table["horizon"]))) == tuned_horizons(LEARNER, critic)
+            for n, lr in best_step_sizes(table).items():
+                assert chosen[(critic, n)] == lr, (env_id, critic, n)
+        assert {k for k in chosen} == {(c, n) for c in LEARNER.critics for n in tuned_horizons(LEARNER, c)}
+
+
+def test_the_n_equals_1_one_step_and_multi_step_critics_share_their_step_size():
+    """At n = 1 the two critics are the same estimator: under either protocol they get one step size."""
+    for env_id in CRITIC_LR:
+        for step_sizes in ("domain", "per_learner"):
+            lrs = [
+                PlanningConfig(env_id=env_id, critic=c, horizons=(1,), step_sizes=step_sizes).slot_critic_lrs()
+                for c in ("one_step", "multi_step")
+            ]
+            assert lrs[0] == lrs[1], (env_id, step_sizes)
+        assert learner_critic_lr(env_id, "multi_step", 1) == LEARNER_CRITIC_LR[env_id][("one_step", 1)]
+    with pytest.raises(ParameterError, match="'horizons'.*tuned step size"):
+        learner_critic_lr("CartPole-v1", "one_step", 2)
+    with pytest.raises(ParameterError, match="'horizons'.*tuned step size"):
+        SPEC.resolve({"preset": "smoke", "horizons": [1, 2], "robustness": True})
+
+
+def test_robustness_reruns_only_the_learners_whose_step_size_differs(monkeypatch):
+    """Every learner of the robustness grid at its own step size: the learners whose own step size is the
+    domain's are their primary runs, bit for bit the same as running them again at that step size."""
+    env_id = "CartPole-v1"
+    own = {k: CRITIC_LR[env_id] for k in LEARNER_CRITIC_LR[env_id]} | {("one_step", 3): 0.1}
+    monkeypatch.setitem(LEARNER_CRITIC_LR, env_id, own)
+    kw = dict(env_id=env_id, critics=["model_free", "one_step"], horizons=[1, 3], runs=2, episodes=3, hyperparams=FAST)
+    assert robustness_populations(env_id, kw["critics"], kw["horizons"]) == [("one_step", (3,))]
+    primary = run_planning_grid(progress=False, **kw)
+    robust = run_robustness(primary, progress=False, **kw)
+    again = run_planning_grid(progress=False, **kw, step_sizes="per_learner")
+    pd.testing.assert_frame_equal(robust.returns, again.returns)
+    r = robust.returns
+    assert set(r.loc[(r["critic"] == "one_step") & (r["horizon"] == 3), "critic_lr"]) == {0.1}
+    kept = r[(r["critic"] != "one_step") | (r["horizon"] != 3)].reset_index(drop=True)
+    p = primary.returns
+    pd.testing.assert_frame_equal(kept, p[(p["critic"] != "one_step") | (p["horizon"] != 3)].reset_index(drop=True))
 
 
 @pytest.mark.parametrize(
@@ -368,7 +420,9 @@ def test_notebook_writes_planning_csv(planning_run):
     assert model_rows[["reward_mse", "termination_brier", "transition_mse"]].notna().all().all()
     assert diag.loc[diag["critic"] == "model_free", "reward_mse"].isna().all()
     claims = pd.read_csv(out / "claims.csv")
-    assert len(claims) == 4 and set(claims["verdict"]) == {"not testable"}  # 2 runs: no interval estimate
+    assert len(claims) == 10 and set(claims["verdict"]) == {"not testable"}  # 2 runs: no interval estimate
+    robust = pd.read_csv(out / "auc_runs_per_learner.csv")  # the robustness protocol: every learner
+    assert len(robust) == len(pd.read_csv(out / "auc_runs.csv")) and "critic_lr" in robust
     auc_runs = pd.read_csv(out / "auc_runs.csv")
     assert len(auc_runs) == df[["critic", "horizon", "run"]].drop_duplicates().shape[0]
     assert (out / "auc.png").exists() and (out / "returns.png").exists() and (out / "diagnostics.png").exists()

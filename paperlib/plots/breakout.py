@@ -131,8 +131,8 @@ def training_curves(results: Mapping[str, Any], window: int = 50):
 
 OBJECT_PANELS = (
     ("paddle_error", "paddle error (native pixels)"),
-    ("ball_found_rate", "true balls found in the prediction"),
-    ("ball_error", "ball error where found (native pixels)"),
+    ("ball_found_rate", "true balls found within 4 native pixels"),
+    ("ball_error", "ball error where shown (native pixels)"),
 )
 
 

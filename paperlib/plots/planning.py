@@ -167,3 +167,48 @@ def diagnostics_figure(
             ax.set(xlabel="episode", title=title, yscale=scale)
     fig.tight_layout()
     return fig
+
+
+HORIZON_COLOURS = ("#0072b2", "#d55e00", "#009e73", "#cc79a7", "#e69f00", "#56b4e9")  # Okabe-Ito, by horizon
+
+
+def step_size_figure(evidence: pd.DataFrame, chosen: float | None = None) -> plt.Figure:
+    """Return AUC against critic step size from the committed tuning sweeps (mean ± 1 standard error over
+    runs): one panel per protocol and critic, a line per horizon; ``chosen``, the domain's step size,
+    as a dotted line."""
+    style()
+    if evidence.empty:
+        fig, ax = plt.subplots(figsize=(5, 1.5))
+        ax.axis("off")
+        ax.text(0.5, 0.5, "no committed tuning evidence for this domain", ha="center", va="center")
+        return fig
+    panels = [
+        (p, c)
+        for p in ("domain", "learner")
+        for c in CRITIC_COLOURS
+        if ((evidence["protocol"] == p) & (evidence["critic"] == c)).any()
+    ]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.4), squeeze=False)
+    for ax, (protocol, critic) in zip(axes[0], panels):
+        e = evidence[(evidence["protocol"] == protocol) & (evidence["critic"] == critic)]
+        for i, (h, g) in enumerate(e.groupby("horizon")):
+            g = g.sort_values("critic_lr")
+            label = "TD(0)" if critic == "model_free" else f"n = {h}"
+            colour = CRITIC_COLOURS[critic] if critic == "model_free" else HORIZON_COLOURS[i % len(HORIZON_COLOURS)]
+            ax.errorbar(g["critic_lr"], g["auc"], yerr=g["auc_sem"], marker="o", capsize=3, label=label, color=colour)
+        if chosen is not None:
+            ax.axvline(chosen, color="#555555", ls=":", lw=1)
+        lrs = sorted(e["critic_lr"].unique())
+        ax.set_xscale("log")
+        ax.set_xticks(lrs, [f"{lr:g}" for lr in lrs])
+        ax.minorticks_off()
+        runs, episodes = int(e["runs"].iloc[0]), int(e["episodes"].iloc[0])
+        note = " (n = 1: one-step's)" if critic == "multi_step" else ""
+        ax.set(
+            xlabel="critic step size",
+            ylabel="return AUC (tuning seeds)",
+            title=f"{protocol}: {CRITIC_LABELS[critic]}{note}\n{runs} runs x {episodes} episodes per value",
+        )
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,222 @@
+"""Critic step sizes "tuned from the list" of the appendix on tuning seeds, and the committed evidence.
+
+Two protocols, both fixed before their data (``PROTOCOLS``):
+
+* ``domain`` (primary): one critic step size per domain, the TD(0) learner's best mean return AUC
+  over the appendix's list, at the paper preset's episode budget, 20 runs per value. The paper
+  "performed a fixed number of updates to the critic network, and just varied the type of updates":
+  every critic of ``02_planning`` at every horizon, and the learner of ``01_accuracy``, use it
+  (``experiments.CRITIC_LR``).
+* ``learner`` (robustness, quick preset only): each (critic, n) its own best, at the quick preset's
+  budget, 10 runs per value, n = 1, 3, 10; the multi-step critic at n = 1 takes the one-step critic's
+  value, because there the two are the same estimator (``planning_experiment.LEARNER_CRITIC_LR``).
+
+Every step size of one sweep runs on the same tuning seeds (common random numbers), so two values
+are compared on the same environments and initial networks. No reported run uses a tuning seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from .config import APPENDIX, Param, repo_root
+from .experiments import CRITIC_LR, JOB_EPISODES, TUNING_SEED
+from .planning import CRITICS
+from .planning_experiment import LEARNER_CRITIC_LR, PlanningConfig, populations, run_planning
+from .rng import run_seeds
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """How a step size is chosen: the best mean return AUC over the appendix's list on tuning seeds."""
+
+    name: str
+    episodes: Mapping[str, int]  # per domain
+    runs_per_lr: int
+    horizons: tuple[int, ...]  # the horizons n tuned for the n-step and model-based critics
+    critics: tuple[str, ...]
+    summary: str
+
+
+DOMAIN = Protocol(
+    "domain",
+    JOB_EPISODES["paper"],
+    20,
+    (),
+    ("model_free",),
+    "one step size per domain: TD(0)'s best return AUC, paper-preset episodes, 20 runs per value",
+)
+LEARNER = Protocol(
+    "learner",
+    JOB_EPISODES["quick"],
+    10,
+    (1, 3, 10),
+    CRITICS,
+    "one step size per (critic, n): its own best return AUC, quick-preset episodes, 10 runs per value",
+)
+PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (DOMAIN, LEARNER)}
+
+
+def tuned_horizons(protocol: Protocol, critic: str) -> tuple[int, ...]:
+    """The horizons at which ``critic``'s step size is tuned: none for TD(0) (stored as 0); the
+    multi-step critic leaves out n = 1, where it is the one-step critic's estimator."""
+    if critic == "model_free":
+        return (0,)
+    if critic == "multi_step":
+        return tuple(n for n in protocol.horizons if n > 1)
+    return protocol.horizons
+
+
+def check_protocol(name: str, critic: str) -> Protocol:
+    protocol = Param("protocol", "str", "", tuple(PROTOCOLS)).check(name)
+    Param("critic", "str", "", PROTOCOLS[protocol].critics).check(critic)
+    return PROTOCOLS[protocol]
+
+
+def tune_critic_lr(
+    env_id: str,
+    critic: str = "model_free",
+    protocol: str = "domain",
+    episodes: int | None = None,
+    runs_per_lr: int | None = None,
+    horizons: Sequence[int] | None = None,
+    progress: bool = True,
+) -> pd.DataFrame:
+    """Sweep the appendix's critic step sizes for one critic on the tuning seeds.
+
+    Per (horizon, step size): the mean over runs of the run's mean return over all episodes (its
+    area under the learning curve, the selection criterion), its standard error over runs, and the
+    mean over the last quarter of the episodes. Every (horizon, step size) has the same run seeds.
+    """
+    p = check_protocol(protocol, critic)
+    lrs = APPENDIX[env_id].critic_lrs
+    episodes = episodes or p.episodes[env_id]
+    R = runs_per_lr or p.runs_per_lr
+    hs = tuple(horizons) if horizons is not None else tuned_horizons(p, critic)
+    per_run = [lr for lr in lrs for _ in range(R)]
+    parts = []
+    for c, group in populations([critic], hs):
+        cfg = PlanningConfig(env_id=env_id, critic=c, horizons=group, runs=len(per_run), episodes=episodes)
+        seeds = run_seeds(TUNING_SEED, R) * (len(lrs) * len(group))
+        parts.append(run_planning(cfg, progress, seeds=seeds, critic_lr=per_run * len(group)).returns)
+    df = pd.concat(parts, ignore_index=True)
+    df["critic_lr"] = [per_run[r] for r in df["run"]]
+    keys = ["horizon", "critic_lr"]
+    per_run_auc = df.groupby([*keys, "run"])["return"].mean()
+    late = df[df["episode"] >= episodes * 3 // 4].groupby([*keys, "run"])["return"].mean()
+    table = pd.DataFrame(
+        {
+            "auc": per_run_auc.groupby(keys).mean(),
+            "auc_sem": per_run_auc.groupby(keys).sem(),
+            "final": late.groupby(keys).mean(),
+        }
+    ).reset_index()
+    return table.assign(env_id=env_id, critic=critic, episodes=episodes, runs=R, seed=TUNING_SEED, protocol=p.name)[
+        ["env_id", "protocol", "critic", "horizon", "critic_lr", "auc", "auc_sem", "final", "episodes", "runs", "seed"]
+    ]
+
+
+def best_step_sizes(table: pd.DataFrame) -> dict[int, float]:
+    """Per horizon of a tuning table: the step size with the highest mean return AUC."""
+    return {int(h): float(g.loc[g["auc"].idxmax(), "critic_lr"]) for h, g in table.groupby("horizon")}
+
+
+def tuning_dir() -> Path:
+    """The committed tuning evidence: outputs/tuning/ of the checkout (not $PAPERLIB_OUTPUT_ROOT)."""
+    return repo_root() / "outputs" / "tuning"
+
+
+def tuning_path(env_id: str, protocol: str = "domain", critic: str = "model_free") -> Path:
+    """Where the committed tuning table of one domain (``domain``) or (domain, critic) (``learner``) lives."""
+    name = f"domain_lr_{env_id}.csv" if protocol == "domain" else f"learner_lr_{env_id}_{critic}.csv"
+    return tuning_dir() / "planning" / name
+
+
+def tuning_evidence(env_id: str) -> pd.DataFrame:
+    """Every committed tuning table of ``env_id``, both protocols, one row per (critic, horizon, step size)."""
+    paths = [tuning_path(env_id, "domain")] + [tuning_path(env_id, "learner", c) for c in LEARNER.critics]
+    found = [pd.read_csv(path) for path in paths if path.exists()]
+    return pd.concat(found, ignore_index=True) if found else pd.DataFrame()
+
+
+def step_size_table(env_id: str) -> pd.DataFrame:
+    """The critic step sizes ``02_planning`` uses on ``env_id`` under each protocol, each beside the best of
+    the committed sweep it comes from, with that best's AUC (no such columns where none is committed)."""
+    evidence = tuning_evidence(env_id)
+    rows = [{"protocol": "domain", "critic": "every critic", "horizon": "every n", "critic_lr": CRITIC_LR[env_id]}]
+    rows += [
+        {"protocol": "learner", "critic": c, "horizon": n, "critic_lr": lr}
+        for (c, n), lr in LEARNER_CRITIC_LR[env_id].items()
+    ]
+    for row in rows:
+        # The sweep behind the row: TD(0)'s for the domain; the multi-step critic at n = 1 has the one-step one's.
+        critic, n = ("model_free", 0) if row["protocol"] == "domain" else (row["critic"], row["horizon"])
+        critic = "one_step" if (critic, n) == ("multi_step", 1) else critic
+        if evidence.empty:
+            continue
+        sweep = evidence[
+            (evidence["protocol"] == row["protocol"]) & (evidence["critic"] == critic) & (evidence["horizon"] == n)
+        ]
+        if len(sweep):
+            best = sweep.loc[sweep["auc"].idxmax()]
+            row.update(best_in_sweep=float(best["critic_lr"]), best_auc=float(best["auc"]), runs=int(best["runs"]))
+    return pd.DataFrame(rows)
+
+
+REWARD_CHECK_LRS = (0.1, 0.01, 0.001)  # the appendix's 0.1 (Cart Pole, Acrobot) and two smaller ones
+REWARD_CHECK_RUNS = 4
+
+
+def reward_lr_check(
+    env_id: str,
+    lrs: Sequence[float] = REWARD_CHECK_LRS,
+    episodes: int | None = None,
+    runs: int = REWARD_CHECK_RUNS,
+    progress: bool = True,
+) -> pd.DataFrame:
+    """Does the appendix's reward step size train under Adam? The reward model's held-out error
+    (on each episode before it trains on it) at each step size, one-step planning at n = 1, tuning seeds."""
+    episodes = episodes or JOB_EPISODES["quick"][env_id] // 2
+    rows = []
+    for lr in lrs:
+        cfg = PlanningConfig(
+            env_id=env_id,
+            critic="one_step",
+            horizons=(1,),
+            runs=runs,
+            episodes=episodes,
+            reward_lr=lr,
+            seed=TUNING_SEED,
+        )
+        d = run_planning(cfg, progress).diagnostics
+        late = d[d["episode"] >= episodes // 2]
+        rows.append(
+            {
+                "env_id": env_id,
+                "reward_lr": lr,
+                "appendix": lr == APPENDIX[env_id].reward_lr,
+                "reward_mse_second_half": late["reward_mse"].mean(),
+                "reward_mse_max": d["reward_mse"].max(),
+                "finite": bool(np.isfinite(d["reward_mse"]).all()),
+                "episodes": episodes,
+                "runs": runs,
+                "seed": TUNING_SEED,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def reward_lr_path(env_id: str) -> Path:
+    """Where the committed reward step-size check of one domain lives."""
+    return tuning_dir() / f"reward_lr_{env_id}.csv"
+
+
+def reward_lr_evidence(env_id: str) -> pd.DataFrame:
+    """The committed reward step-size check of ``env_id`` (``reward_lr_path``), if any."""
+    path = reward_lr_path(env_id)
+    return pd.read_csv(path) if path.exists() else pd.DataFrame()
