@@ -89,9 +89,10 @@ def rule_changes(summaries: Mapping[str, Mapping[str, pd.DataFrame]], table: pd.
     """The verdicts of the rules the claims replaced, beside today's verdict for the same claim and
     domain, and why each rule was replaced."""
     parts = [previous_rules.previous_verdicts(nb, summaries.get(nb, {})) for nb in claims.NOTEBOOKS]
-    old = pd.concat([p for p in parts if len(p)], ignore_index=True) if any(len(p) for p in parts) else pd.DataFrame()
-    if old.empty:
-        return old
+    parts = [p for p in parts if len(p)]
+    if not parts:
+        return pd.DataFrame()
+    old = pd.concat(parts, ignore_index=True)
     now = table[["claim_id", "env_id", "verdict"]].rename(columns={"verdict": "verdict now"})
     old = old.rename(columns={"verdict": "verdict then"}).merge(now, on=["claim_id", "env_id"], how="left")
     return old[["claim_id", "env_id", "rule", "verdict then", "verdict now", "why"]]
