@@ -10,9 +10,9 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from . import sweep
+from . import __version__, sweep
 from .config import CONTROL_ENV_IDS, DEVICES, PRESETS, ParameterError, default_preset, output_root
-from .execution import notebook_specs, one_thread, preset_jobs, run_notebook, specs_by_name
+from .execution import NotebookFailed, notebook_specs, one_thread, preset_jobs, run_notebook, specs_by_name
 from .planning import CRITICS
 from .tuning import PROTOCOLS, REWARD_CHECK_LRS, REWARD_CHECK_RUNS
 
@@ -37,6 +37,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     jobs = []
     for spec in specs:
         for subdir, job in preset_jobs(spec, args.preset, args.device):
+            if args.env_ids and "env_id" in job and job["env_id"] not in args.env_ids:
+                continue  # a per-domain notebook's other domains; notebooks without domains always run
             jobs.append((spec, job, subdir, root / args.preset / spec.name / subdir))
     # The report reads what the others wrote: it runs alone, after them.
     report = [j for j in jobs if j[0].name == "04_report"]
@@ -206,11 +208,20 @@ def _tuning_output(args: argparse.Namespace, committed: Path | None, name: str) 
     return committed or Path(output_root()) / "tuning" / name
 
 
-def _positive(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} is not allowed: expected an integer >= 1")
-    return value
+def _at_least(lowest: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed: expected an integer >= {lowest}") from None
+        if value < lowest:
+            raise argparse.ArgumentTypeError(f"{value} is not allowed: expected an integer >= {lowest}")
+        return value
+
+    return parse
+
+
+_positive, _nonnegative = _at_least(1), _at_least(0)
 
 
 DEVICE_HELP = (
@@ -221,6 +232,7 @@ DEVICE_HELP = (
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="paperlib", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"paperlib {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p_list = sub.add_parser("list", help="notebooks, their parameters and presets")
     p_list.set_defaults(func=cmd_list)
@@ -229,17 +241,25 @@ def build_parser() -> argparse.ArgumentParser:
         "--preset",
         default=default_preset(),
         choices=PRESETS,
-        help="smoke: seconds per notebook; quick: every notebook in about 31 min on 2 cores "
-        "(--workers 2, measured before 03_breakout's 3 seeds); paper: appendix settings and 50 runs",
+        help="smoke: seconds per notebook; quick: every notebook, about 43 min of runs on 2 cores; "
+        "paper: appendix settings and 50 runs",
     )
     p_rep.add_argument("--only", nargs="+", metavar="NOTEBOOK", help="run only these notebooks (by name)")
+    p_rep.add_argument(
+        "--env-ids",
+        nargs="+",
+        metavar="ENV_ID",
+        choices=CONTROL_ENV_IDS,
+        help=f"run 01 and 02 only on these control domains, of {list(CONTROL_ENV_IDS)}",
+    )
     p_rep.add_argument("--output-dir", help="root of the results (default: outputs/)")
     p_rep.add_argument("--quiet", action="store_true", help="do not stream the notebooks' own output")
     p_rep.add_argument(
         "--workers",
         type=_positive,
-        default=1,
-        help="notebook runs at a time, each on one thread (default 1: in order, PyTorch's threads)",
+        default=2,
+        help="notebook runs at a time, each on one thread (default 2, as `make reproduce`; "
+        "1: in order, with PyTorch's threads)",
     )
     p_rep.add_argument("--device", choices=DEVICES, help=DEVICE_HELP)
     p_rep.set_defaults(func=cmd_reproduce)
@@ -272,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_sw.add_argument(
         "--retries",
-        type=int,
+        type=_nonnegative,
         default=sweep.DEFAULT_RETRIES,
         help="attempts after the first of a failing task (default %(default)s)",
     )
@@ -335,6 +355,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParameterError as err:
         print(f"paperlib: {err}", file=sys.stderr)
         return 2
+    except NotebookFailed as err:
+        print(f"paperlib: {err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

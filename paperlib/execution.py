@@ -92,6 +92,11 @@ def run_notebook(
             log_output=log_output,
             cwd=str(spec.path.parent),
         )
+    except papermill.PapermillExecutionError as e:
+        failed = output_dir / f"{spec.name}.failed.ipynb"
+        if partial.exists():
+            shutil.move(partial, failed)
+        raise NotebookFailed(spec.name, str(failed), e.exec_count, e.ename, e.evalue) from None
     except BaseException:
         failed = output_dir / f"{spec.name}.failed.ipynb"
         if partial.exists():
@@ -100,6 +105,20 @@ def run_notebook(
         raise
     partial.replace(final)
     return final
+
+
+class NotebookFailed(RuntimeError):
+    """A notebook run raised in one of its cells: which cell, the error, and where the executed copy is."""
+
+    def __init__(self, notebook: str, path: str, cell: int | None, ename: str, evalue: str):
+        super().__init__(notebook, path, cell, ename, evalue)  # the args pickle, so a worker can send it
+        self.notebook, self.path, self.cell, self.ename, self.evalue = notebook, path, cell, ename, evalue
+
+    def __str__(self) -> str:
+        return (
+            f"{self.notebook} failed in cell [{self.cell}]: {self.ename}: {self.evalue}\n"
+            f"  the executed notebook, with the cell that raised marked, is kept at {self.path}"
+        )
 
 
 def one_thread() -> None:

@@ -1,5 +1,7 @@
 """Every notebook: clean sources, a `parameters` cell first, validation second; the CLI around them."""
 
+from pathlib import Path
+
 import nbformat
 import pytest
 
@@ -37,6 +39,47 @@ def test_cli_list_and_bad_only(capsys):
     assert all(s.name in listed for s in notebook_specs())
     assert main(["reproduce", "--preset", "smoke", "--only", "99_nothing"]) == 2
     assert "'--only'" in capsys.readouterr().err
+
+
+def test_cli_version_counts_and_domains_are_checked(capsys):
+    from paperlib import __version__
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and __version__ in capsys.readouterr().out
+    for argv, fragment in (
+        (["sweep", "--retries", "-1", "--dry-run"], "-1 is not allowed: expected an integer >= 0"),
+        (["reproduce", "--workers", "0"], "0 is not allowed: expected an integer >= 1"),
+        (["reproduce", "--env-ids", "Pong-v5"], "invalid choice: 'Pong-v5'"),
+    ):
+        with pytest.raises(SystemExit):
+            main(argv)
+        assert fragment in capsys.readouterr().err, argv
+    from paperlib.cli import build_parser
+
+    assert build_parser().parse_args(["reproduce"]).workers == 2  # as `make reproduce`
+
+
+def test_cli_reproduce_keeps_to_the_domains_asked_for(monkeypatch):
+    from paperlib import cli
+
+    ran = []
+    monkeypatch.setattr(cli, "_run_jobs", lambda jobs, *a: ran.extend((j[0].name, j[2]) for j in jobs))
+    assert (
+        main(["reproduce", "--preset", "smoke", "--only", "00_theory", "02_planning", "--env-ids", "Acrobot-v1"]) == 0
+    )
+    assert ran == [("00_theory", ""), ("02_planning", "Acrobot-v1")]
+
+
+def test_a_failed_notebook_is_reported_as_its_cell_and_error(tmp_path, capsys):
+    from paperlib.execution import NotebookFailed, run_notebook, specs_by_name
+
+    spec = specs_by_name(["02_planning"])[0]
+    with pytest.raises(NotebookFailed) as failed:
+        run_notebook(spec, "smoke", {"bootstrap": "gamma"}, tmp_path, log_output=False, progress_bar=False)
+    err = failed.value
+    assert err.ename == "ParameterError" and "'bootstrap'" in err.evalue and err.cell is not None
+    assert Path(err.path).exists() and str(tmp_path) in str(err) and "Traceback" not in str(err)
 
 
 def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(smoke_reproduce, tmp_path):
