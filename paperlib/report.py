@@ -224,28 +224,14 @@ def verdict_table(table: pd.DataFrame) -> pd.DataFrame:
     return t[["claim_id", "env_id", "scope", "description", "estimate", "interval", "verdict", "runs", "unit"]]
 
 
-def summary_table(table: pd.DataFrame) -> str:
-    """The README's verdict table: one line per claim row with its interval and verdict (markdown)."""
-    t = verdict_table(table)
-    t["estimate [95% CI]"] = [f"{e:.3g} {i}" if pd.notna(e) else "" for e, i in zip(t["estimate"], t["interval"])]
-    t["domain"] = t["env_id"].fillna("").replace("", "—")
-    return _md_table(t[["claim_id", "domain", "scope", "estimate [95% CI]", "verdict", "runs", "unit"]])
-
-
-README_BEGIN, README_END = "<!-- claims:begin -->", "<!-- claims:end -->"
 HEADLINES_BEGIN, HEADLINES_END = "<!-- headlines:begin -->", "<!-- headlines:end -->"
 
 
-def _between(text: str, begin: str, end: str, new: str) -> str:
-    head, rest = text.split(begin, 1)
-    _, tail = rest.split(end, 1)
-    return f"{head}{begin}\n{new}\n{end}{tail}"
-
-
-def with_readme_table(readme: str, table: pd.DataFrame, preset: str = "quick") -> str:
-    """``readme`` with its headlines and its verdict table (between their markers) written from ``table``."""
-    readme = _between(readme, HEADLINES_BEGIN, HEADLINES_END, headline_markdown(table, preset))
-    return _between(readme, README_BEGIN, README_END, summary_table(table))
+def with_readme_headlines(readme: str, table: pd.DataFrame, preset: str = "quick") -> str:
+    """``readme`` with the text between its headline markers written from ``table``."""
+    head, rest = readme.split(HEADLINES_BEGIN, 1)
+    _, tail = rest.split(HEADLINES_END, 1)
+    return f"{head}{HEADLINES_BEGIN}\n{headline_markdown(table, preset)}\n{HEADLINES_END}{tail}"
 
 
 RULE_TEXT = (

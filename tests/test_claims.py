@@ -417,4 +417,4 @@ def test_committed_report_matches_its_summaries():
         assert committed_robust["verdict"].tolist() == robust["verdict"].tolist()
         np.testing.assert_allclose(committed_robust["estimate"], robust["estimate"], rtol=1e-9, equal_nan=True)
     readme = (repo_root() / "README.md").read_text()
-    assert report.with_readme_table(readme, again) == readme, "README's verdict table is stale"
+    assert report.with_readme_headlines(readme, again) == readme, "README's headlines are stale"

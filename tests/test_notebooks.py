@@ -143,3 +143,21 @@ def test_parameters_reach_the_engine_typed(spec):
     with pytest.raises(dataclasses.FrozenInstanceError):
         p.seed = 1
     assert set(p.as_dict()) == {q.name for q in spec.all_params}
+
+
+def test_readme_is_short_and_its_links_resolve():
+    """The README is the package's face: about 150 lines at most, and every relative link and image in
+    it, and in docs/, points at a file of the checkout."""
+    import re
+
+    from paperlib.config import repo_root
+
+    root = repo_root()
+    readme = root / "README.md"
+    assert len(readme.read_text().splitlines()) <= 150
+    for page in [readme, *sorted((root / "docs").glob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if "://" in target:
+                continue
+            assert (page.parent / target).exists(), f"{page.relative_to(root)} links to a missing {target}"
+    assert (root / "LICENSE").exists() and (root / "CITATION.cff").exists()
