@@ -183,6 +183,19 @@ def _derived(t: Tables, name: str, make: Callable[[], object]):
     return t.derived(name, make) if isinstance(t, _Summaries) else make()
 
 
+def wide(table: pd.DataFrame, index: list[str], columns: list[str], values: str, what: str) -> pd.DataFrame:
+    """``values`` with ``index`` as rows and ``columns`` as columns. A key given twice is refused, never
+    averaged: two runs of one learner (or one seed's episode) mixed into one table would be counted as one."""
+    keys = [*index, *columns]
+    twice = table[table.duplicated(keys, keep=False)]
+    if len(twice):
+        raise ValueError(
+            f"{what} holds {len(twice)} rows whose {keys} appears twice, e.g. {twice[keys].iloc[0].tolist()}: "
+            "results of two runs were mixed; rerun into a clean folder"
+        )
+    return table.set_index(keys)[values].unstack(columns)
+
+
 @dataclass(frozen=True)
 class Claim:
     claim_id: str
@@ -491,11 +504,11 @@ def _log_ratio(
             continue
         H = int(a["horizon"].max())
         hs = [h for h in horizons(H) if h in set(a["horizon"])]
-        wide = a[a["horizon"].isin(hs)].pivot_table(index="run", columns=["model", "horizon"], values="auc")
+        w = wide(a[a["horizon"].isin(hs)], ["run"], ["model", "horizon"], "auc", f"auc_runs of {env_id}")
         if not hs:
             out[env_id] = Sample(np.array([]), f"no horizon in range at H = {H}")
             continue
-        ratio = np.log(wide["one_step"][hs].to_numpy() / wide["multi_step"][hs].to_numpy()).mean(1)
+        ratio = np.log(w["one_step"][hs].to_numpy() / w["multi_step"][hs].to_numpy()).mean(1)
         out[env_id] = Sample(ratio, f"horizons {hs[0]}..{hs[-1]} of H = {H}")
     return out
 
@@ -585,18 +598,11 @@ class Learners:
 
 
 def planning_learners(auc: pd.DataFrame) -> dict[str, Learners]:
-    """Per domain, the per-run AUCs as columns; a (critic, horizon, run) given twice is refused, never averaged."""
-    out = {}
-    keys = ["run", "critic", "horizon"]
-    for env_id, a in auc.groupby("env_id"):
-        twice = a[a.duplicated(keys, keep=False)]
-        if len(twice):
-            raise ValueError(
-                f"auc_runs of {env_id} holds {len(twice)} rows whose (critic, horizon, run) appears twice, e.g. "
-                f"{twice[keys].iloc[0].tolist()}: two runs of one learner were mixed; rerun into a clean folder"
-            )
-        out[env_id] = Learners(a.set_index(keys)["auc"].unstack(["critic", "horizon"]))
-    return out
+    """Per domain, the per-run AUCs as columns (a key given twice is refused: ``wide``)."""
+    return {
+        env_id: Learners(wide(a, ["run"], ["critic", "horizon"], "auc", f"auc_runs of {env_id}"))
+        for env_id, a in auc.groupby("env_id")
+    }
 
 
 def planning_scope(env_id: str, horizons: list[int], reading: str = "A") -> list[int] | None:
@@ -922,10 +928,10 @@ def _breakout_claim(
                     )
                     + f" (needs <= {TRAINED})"
                 )
-        wide = e.pivot_table(index=["seed", "episode"], columns=["model", "horizon"], values=value, dropna=False)
+        w = wide(e, ["seed", "episode"], ["model", "horizon"], value, "episode_errors")
         lift = np.log if value == "mse" else np.asarray
-        values = per_unit(lambda model, hs: lift(wide[model][hs].to_numpy()).mean(1), n)
-        grid = pd.Series(values, index=wide.index).unstack("episode")  # (seeds, episodes)
+        values = per_unit(lambda model, hs: lift(w[model][hs].to_numpy()).mean(1), n)
+        grid = pd.Series(values, index=w.index).unstack("episode")  # (seeds, episodes)
         detail = f"n = {n}; long horizons {n // 2 + 1}..{n}"
         return {BREAKOUT_ENV: Crossed(grid.to_numpy(), detail, blocked)}
 

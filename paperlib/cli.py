@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Sequence
 
 from . import __version__, sweep
-from .config import CONTROL_ENV_IDS, DEVICES, PRESETS, ParameterError, default_preset, output_root
+from .config import CONTROL_ENV_IDS, DEVICES, PRESETS, ParameterError, default_preset, output_root, results_dir
 from .execution import NotebookFailed, notebook_specs, one_thread, preset_jobs, run_notebook, specs_by_name
 from .planning import CRITICS
 from .tuning import PROTOCOLS, REWARD_CHECK_LRS, REWARD_CHECK_RUNS
@@ -39,7 +39,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         for subdir, job in preset_jobs(spec, args.preset, args.device):
             if args.env_ids and "env_id" in job and job["env_id"] not in args.env_ids:
                 continue  # a per-domain notebook's other domains; notebooks without domains always run
-            jobs.append((spec, job, subdir, root / args.preset / spec.name / subdir))
+            jobs.append((spec, job, subdir, results_dir(root, spec, args.preset, subdir or None)))
     # The report reads what the others wrote: it runs alone, after them.
     report = [j for j in jobs if j[0].name == "04_report"]
     work = [j for j in jobs if j[0].name != "04_report"]

@@ -241,7 +241,12 @@ class Param:
 COMMON_PARAMS: tuple[Param, ...] = (
     Param("preset", "str", "size of the run; None: $PAPERLIB_PRESET, else 'quick'", PRESETS),
     Param("seed", "int", "base seed of the reported runs", minimum=0),
-    Param("output_dir", "path", "where results go; None: outputs/<preset>/<notebook>/", nullable=True),
+    Param(
+        "output_dir",
+        "path",
+        "where results go; None: outputs/local/<preset>/<notebook>/[<env_id>/] (never a preset's committed folder)",
+        nullable=True,
+    ),
 )
 
 
@@ -319,6 +324,8 @@ class NotebookSpec:
     table_order: Mapping[str, Callable[[Any], Any]] = field(default_factory=dict)
     # The typed parameters ``resolve`` returns: one field per parameter, the common ones included.
     config: type[NotebookParams] = NotebookParams
+    # The parameter naming a job's domain (its results' subfolder), for a notebook run once per domain.
+    domain_param: str | None = None
 
     def __post_init__(self) -> None:
         names = {p.name for p in self.all_params}
@@ -383,8 +390,27 @@ def resolve(spec: NotebookSpec, given: Mapping[str, Any]) -> NotebookParams:
     if "device" in values:
         resolve_device(values["device"])  # a GPU asked for and absent fails here, before any work
     out = values["output_dir"]
-    values["output_dir"] = str(Path(out) if out else output_root() / preset / spec.name)
+    values["output_dir"] = str(Path(out) if out else local_output_dir(spec, preset, values))
     return spec.config(**values)
+
+
+LOCAL = "local"  # outputs/local/: the runs started without an output_dir
+
+
+def results_dir(root: Path, spec: NotebookSpec, preset: str, domain: str | None = None) -> Path:
+    """The one folder of a notebook's results under ``root``: <root>/<preset>/<notebook>/[<domain>/].
+    Every runner writes a (notebook, preset, domain) there, so a rerun replaces it."""
+    folder = Path(root) / preset / spec.name
+    return folder / domain if domain else folder
+
+
+def local_output_dir(spec: NotebookSpec, preset: str, values: Mapping[str, Any]) -> Path:
+    """Where a run started without an output_dir (Jupyter, papermill) writes: the same layout under
+    outputs/local/, never a preset's own folder, whose results `paperlib reproduce` and `paperlib
+    sweep` write by naming it (the quick preset's are committed)."""
+    return results_dir(
+        output_root() / LOCAL, spec, preset, values.get(spec.domain_param) if spec.domain_param else None
+    )
 
 
 def resolve_device(name: str) -> str:

@@ -448,6 +448,7 @@ SPEC = NotebookSpec(
     jobs=_accuracy_jobs,
     blocks=_accuracy_blocks,
     config=AccuracyParams,
+    domain_param="env_id",
     table_order={"accuracy.csv": error_order, "returns.csv": return_order},
 )
 

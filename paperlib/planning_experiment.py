@@ -556,6 +556,7 @@ SPEC = PlanningSpec(
     jobs=domain_jobs,
     blocks=_planning_blocks,
     config=PlanningParams,
+    domain_param="env_id",
     table_order={"planning.csv": planning_order, "diagnostics.csv": planning_order},
 )
 

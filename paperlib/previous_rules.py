@@ -23,6 +23,7 @@ from .claims import (
     planning_scope,
     seed_of,
 )
+from .claims import wide as claims_wide
 
 COLUMNS = ["claim_id", "env_id", "rule", "verdict", "why"]
 
@@ -72,7 +73,7 @@ def _accuracy(tables: Tables) -> list[dict]:
     for scope in SCOPES:
         tag = "all" if scope == "all episodes" else "second_half"
         for env_id, a in auc[auc["scope"] == scope].groupby("env_id"):
-            wide = a.pivot_table(index="run", columns=["model", "horizon"], values="auc")
+            wide = claims_wide(a, ["run"], ["model", "horizon"], "auc", f"auc_runs of {env_id}")
             H = int(a["horizon"].max())
             sig = {}
             for h in sorted(set(a["horizon"])):
@@ -240,7 +241,7 @@ def _breakout(tables: Tables) -> list[dict]:
     for claim_id, (value, per_episode, why) in stats.items():
         if value not in e:
             continue
-        wide = e.pivot_table(index=["seed", "episode"], columns=["model", "horizon"], values=value, dropna=False)
+        wide = claims_wide(e, ["seed", "episode"], ["model", "horizon"], value, "episode_errors")
         lift = np.log if value == "mse" else np.asarray
         v = per_episode(lambda model, hs, wide=wide, lift=lift: lift(wide[model][hs].to_numpy()).mean(1))
         per_ep = pd.Series(v, index=wide.index).groupby(level="episode").mean().to_numpy()

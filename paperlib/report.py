@@ -48,17 +48,43 @@ TUNING_FIGURES = {"step_sizes.png"}  # drawn from the tuning sweeps: their sizes
 VERSIONS = ("torch", "numpy", "scipy", "pandas", "gymnasium", "ale-py", "papermill", "matplotlib")
 
 
+# The columns that name one unit's row of a summary: no two rows, in one file or in two, may share them.
+KEYS: dict[tuple[str, str], list[str]] = {
+    ("01_accuracy", "auc_runs"): ["env_id", "scope", "model", "horizon", "run"],
+    ("02_planning", "auc_runs"): ["env_id", "critic", "horizon", "run"],
+    ("02_planning", "auc_runs_per_learner"): ["env_id", "critic", "horizon", "run"],
+    ("03_breakout", "episode_errors"): ["seed", "episode", "model", "horizon"],
+}
+
+
 def load_summaries(base: Path) -> dict[str, dict[str, pd.DataFrame]]:
     """notebook -> table name -> the table under ``base`` (outputs/<preset>/), concatenated over its domain
-    subfolders; a table no run of the notebook wrote is absent (and its claims are reported as missing)."""
+    subfolders; a table no run of the notebook wrote is absent (and its claims are reported as missing).
+    Two rows of one unit (``KEYS``), in one file or in two, are refused with both files named."""
     out: dict[str, dict[str, pd.DataFrame]] = {}
     for notebook, tables in SUMMARIES.items():
         out[notebook] = {}
         for name, filename in tables.items():
             files = sorted((Path(base) / notebook).glob(f"**/{filename}"))
             if files:
-                out[notebook][name] = pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
+                parts = [pd.read_csv(f).assign(_file=str(f.relative_to(base))) for f in files]
+                table = pd.concat(parts, ignore_index=True)
+                _refuse_duplicates(table, KEYS.get((notebook, name)), f"{notebook} {filename}")
+                out[notebook][name] = table.drop(columns="_file")
     return out
+
+
+def _refuse_duplicates(table: pd.DataFrame, keys: list[str] | None, what: str) -> None:
+    if not keys:
+        return
+    twice = table[table.duplicated(keys, keep=False)]
+    if len(twice):
+        first = twice.groupby(keys, sort=False)["_file"].unique().iloc[0]
+        raise ValueError(
+            f"{what}: {len(twice)} rows share their {keys} with another row, e.g. "
+            f"{twice[keys].iloc[0].tolist()} in {' and '.join(first) if len(first) > 1 else f'{first[0]} twice'}: "
+            "two runs of the same results were mixed; remove the stray file or rerun into a clean folder"
+        )
 
 
 def claims_table(summaries: Mapping[str, Mapping[str, pd.DataFrame]]) -> pd.DataFrame:

@@ -418,3 +418,12 @@ def test_committed_report_matches_its_summaries():
         np.testing.assert_allclose(committed_robust["estimate"], robust["estimate"], rtol=1e-9, equal_nan=True)
     readme = (repo_root() / "README.md").read_text()
     assert report.with_readme_headlines(readme, again) == readme, "README's headlines are stale"
+
+
+def test_accuracy_and_breakout_claims_refuse_duplicates():
+    auc = accuracy_runs("CartPole-v1", lambda h: 0.5)
+    with pytest.raises(ValueError, match="appears twice"):
+        claims.evaluate("01_accuracy", {"auc_runs": pd.concat([auc, auc[auc["horizon"] == 20].head(1)])})
+    e = crossed_breakout(**PAPER_LIKE)
+    with pytest.raises(ValueError, match="appears twice"):
+        claims.evaluate("03_breakout", {"episode_errors": pd.concat([e, e.head(1)])})

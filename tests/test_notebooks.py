@@ -161,3 +161,55 @@ def test_readme_is_short_and_its_links_resolve():
                 continue
             assert (page.parent / target).exists(), f"{page.relative_to(root)} links to a missing {target}"
     assert (root / "LICENSE").exists() and (root / "CITATION.cff").exists()
+
+
+@pytest.mark.parametrize("spec", notebook_specs(), ids=lambda s: s.name)
+def test_every_runner_puts_a_domain_in_one_folder(spec, tmp_path, monkeypatch):
+    """One layout: <root>/<preset>/<notebook>/[<env_id>/] for `paperlib reproduce`, `paperlib sweep` and
+    a run with no output_dir, whose root is outputs/local/: never a preset's (committed) folder."""
+    from paperlib import sweep
+    from paperlib.config import LOCAL, results_dir
+    from paperlib.execution import preset_jobs
+
+    monkeypatch.setenv("PAPERLIB_OUTPUT_ROOT", str(tmp_path))
+    for subdir, job in preset_jobs(spec, "quick"):
+        local = Path(spec.resolve({**job, "preset": "quick"}).output_dir)
+        assert local == tmp_path / LOCAL / "quick" / spec.name / subdir
+        assert results_dir(tmp_path, spec, "quick", subdir or None) == tmp_path / "quick" / spec.name / subdir
+        if spec.domain_param:
+            assert subdir == job[spec.domain_param]
+    for task in sweep.build_tasks("quick", [spec.name], None, 10):
+        if task.kind != "block":
+            assert task.output_dir(tmp_path / "quick").parent in (tmp_path / "quick", tmp_path / "quick" / spec.name)
+
+
+def test_a_run_without_output_dir_leaves_the_presets_folder_alone(tmp_path, monkeypatch):
+    import papermill
+
+    monkeypatch.setenv("PAPERLIB_OUTPUT_ROOT", str(tmp_path / "outputs"))
+    papermill.execute_notebook(
+        str(notebooks_dir() / "00_theory.ipynb"),
+        str(tmp_path / "00_theory.ipynb"),
+        parameters={"preset": "smoke"},
+        kernel_name="python3",
+        progress_bar=False,
+        cwd=str(tmp_path),
+    )
+    assert (tmp_path / "outputs" / "local" / "smoke" / "00_theory" / "composition_summary.csv").exists()
+    assert not (tmp_path / "outputs" / "smoke").exists()
+
+
+def test_the_report_refuses_a_domain_written_twice(tmp_path):
+    """A stray table of the old layout beside a domain's own: the report names both files, never averages."""
+    import pandas as pd
+
+    from paperlib import report
+
+    rows = pd.DataFrame({"env_id": "CartPole-v1", "critic": "model_free", "horizon": 0, "run": [0, 1, 2], "auc": 1.0})
+    for folder in ("02_planning/CartPole-v1", "02_planning"):
+        (tmp_path / folder).mkdir(parents=True, exist_ok=True)
+        rows.to_csv(tmp_path / folder / "auc_runs.csv", index=False)
+    with pytest.raises(ValueError, match=r"02_planning/CartPole-v1/auc_runs.csv and 02_planning/auc_runs.csv"):
+        report.load_summaries(tmp_path)
+    (tmp_path / "02_planning" / "auc_runs.csv").unlink()
+    assert len(report.load_summaries(tmp_path)["02_planning"]["auc_runs"]) == 3
