@@ -6,7 +6,7 @@ WORKERS ?= 2
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.paperlib-installed
 
-.PHONY: reproduce test lint benchmark clean-venv
+.PHONY: reproduce test lint docs benchmark clean-venv
 
 $(STAMP): environment.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -16,6 +16,10 @@ $(STAMP): environment.txt pyproject.toml
 
 reproduce: $(STAMP)
 	$(BIN)/paperlib reproduce --preset $(PRESET) --workers $(WORKERS)
+
+# The static HTML site of the committed quick preset's executed notebooks (nbconvert), in site/.
+docs: $(STAMP)
+	$(BIN)/paperlib site --preset quick --site site
 
 # ruff (lint and format check, configured in pyproject.toml) over the library, tests and benchmarks.
 lint: $(STAMP)

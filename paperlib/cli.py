@@ -14,6 +14,7 @@ from . import __version__, sweep
 from .config import CONTROL_ENV_IDS, DEVICES, PRESETS, ParameterError, default_preset, output_root, results_dir
 from .execution import NotebookFailed, notebook_specs, one_thread, preset_jobs, run_notebook, specs_by_name
 from .planning import CRITICS
+from .publish import build_site, collect
 from .tuning import PROTOCOLS, REWARD_CHECK_LRS, REWARD_CHECK_RUNS
 
 
@@ -47,6 +48,21 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     for batch in (work, report):
         _run_jobs(batch, args.preset, args.workers, not args.quiet, root / args.preset)
     print(f"\npaperlib: {len(jobs)} notebook runs in {time.perf_counter() - start:.0f} s under {root / args.preset}")
+    copies = collect(root / args.preset)
+    print(f"paperlib: {len(copies)} executed notebooks for readers in {root / args.preset / 'notebooks'}")
+    return 0
+
+
+def cmd_site(args: argparse.Namespace) -> int:
+    root = Path(args.output_dir) if args.output_dir else output_root()
+    notebooks = root / args.preset / "notebooks"
+    if not any(notebooks.glob("*.ipynb")):
+        raise ParameterError(
+            f"parameter '--preset' = {args.preset!r} is not allowed here: {notebooks} holds no executed notebook; "
+            "`paperlib reproduce` writes them"
+        )
+    index = build_site(notebooks, Path(args.site))
+    print(f"paperlib: the site of {notebooks} is at {index}")
     return 0
 
 
@@ -263,6 +279,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_rep.add_argument("--device", choices=DEVICES, help=DEVICE_HELP)
     p_rep.set_defaults(func=cmd_reproduce)
+    p_site = sub.add_parser("site", help="a static HTML site of a preset's executed notebooks (make docs)")
+    p_site.add_argument("--preset", default="quick", choices=PRESETS)
+    p_site.add_argument("--output-dir", help="root of the results (default: outputs/)")
+    p_site.add_argument("--site", default="site", help="where the site goes (default: %(default)s)")
+    p_site.set_defaults(func=cmd_site)
     p_sw = sub.add_parser(
         "sweep",
         help="a preset cut into tasks (blocks of runs of one population each) on Dask; resumable",

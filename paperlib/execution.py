@@ -103,6 +103,9 @@ def run_notebook(
             shutil.move(partial, failed)
             print(f"paperlib: {spec.name} failed; partial notebook kept at {failed}", file=sys.stderr)
         raise
+    from .publish import stamp  # here: the runners import the publisher, never the other way
+
+    stamp(partial, spec.path, preset, str(parameters.get(spec.domain_param, "")) if spec.domain_param else "")
     partial.replace(final)
     return final
 

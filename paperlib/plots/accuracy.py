@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 
 from ..analysis import auc_summary, learning_curve, log_ratio_by_stage
-from . import MODEL_COLOURS, MODEL_LABELS, style
+from . import MODEL_COLOURS, MODEL_LABELS, integer_ticks, label_panels, style
 
 
 def _horizons_to_show(H: int, k: int = 6) -> list[int]:
@@ -56,6 +56,9 @@ def accuracy_figure(errors: pd.DataFrame, env_id: str, smooth: int | None = None
         title=f"AUC, 95% bootstrap CI, {int(auc['runs'].max())} runs",
     )
     ax.legend()
+    for a in axes:
+        integer_ticks(a)
+    label_panels(axes)
     fig.tight_layout()
     return fig
 

@@ -8,7 +8,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from . import MODEL_COLOURS, MODEL_LABELS, style
+from ..breakout_objects import NATIVE, locate
+from . import MODEL_COLOURS, MODEL_LABELS, integer_ticks, label_panels, legend_below, style
 
 REFERENCE_STYLE = {"color": "0.5", "linestyle": "--", "label": "copy last frame (reference)"}
 
@@ -37,8 +38,7 @@ def error_by_horizon(summary: pd.DataFrame, title: str = "Held-out error on Brea
     ax.set_ylabel("mean squared error per pixel")
     ax.set_xticks(sorted(summary["horizon"].unique()))
     ax.set_title(f"{title}\n{_counts(summary)}", fontsize=10)
-    ax.legend(frameon=False)
-    fig.tight_layout()
+    legend_below(fig, ax, ncol=3)
     return fig
 
 
@@ -49,8 +49,23 @@ def _image(frame: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
     return np.transpose(frame, (1, 2, 0)).clip(0, 1), {}
 
 
+def _mark_objects(ax, frame: np.ndarray, marker: str, colour: str, label: str | None) -> None:
+    """Where ``breakout_objects.locate`` puts the paddle (a bar under it) and the ball (``marker``) in a
+    frame, in that frame's pixels."""
+    H, W = frame.shape[-2:]
+    at = locate(frame[None]).iloc[0]
+    col = lambda x: (x + 0.5) * W / NATIVE[1] - 0.5  # noqa: E731
+    row = lambda y: (y + 0.5) * H / NATIVE[0] - 0.5  # noqa: E731
+    if np.isfinite(at["paddle_x"]):
+        ax.plot([col(at["paddle_x"])] * 2, [H - 1.5, H - 0.5], color=colour, lw=3, solid_capstyle="butt")
+    if at["ball_found"]:
+        ax.plot(col(at["ball_x"]), row(at["ball_y"]), marker, color=colour, ms=9, mew=1.6, mfc="none", label=label)
+
+
 def examples(ex: Mapping[str, Any]):
-    """Rows of (input frame, true frame h steps on, one-step h-step, multi-step h-step) (Fig. 6)."""
+    """Rows of (input frame, true frame h steps on, one-step h-step, multi-step h-step) (Fig. 6), large,
+    with the true paddle and ball (green circle) marked in every frame and each prediction's own (red
+    cross) in the predicted frames."""
     style()
     h = ex["horizon"]
     cols = [
@@ -61,19 +76,26 @@ def examples(ex: Mapping[str, Any]):
     ]
     rows = len(ex["start"])
     H, W = ex["input"].shape[-2:]
-    fig, axes = plt.subplots(rows, 4, figsize=(4 * 2.2, rows * 2.2 * H / W + 0.4), squeeze=False)
+    size = 3.4  # inches per frame: a one-pixel ball stays visible
+    fig, axes = plt.subplots(rows, 4, figsize=(4 * size, rows * size * H / W + 0.9), squeeze=False)
     for r in range(rows):
         for c, (key, label) in enumerate(cols):
             img, kw = _image(ex[key][r])
             ax = axes[r, c]
             ax.imshow(img, interpolation="nearest", **kw)
+            _mark_objects(ax, ex["true"][r], "o", "#33cc33", "true ball and paddle" if (r, c) == (0, 1) else None)
+            if key in MODEL_COLOURS:
+                _mark_objects(ax, ex[key][r], "x", "#ff3333", "predicted" if (r, c) == (0, 2) else None)
             ax.set_xticks([])
             ax.set_yticks([])
             ax.grid(False)
             if r == 0:
-                ax.set_title(label, fontsize=9)
-    fig.suptitle(f"held-out examples, the models of seed {ex['seed']}", fontsize=9)
-    fig.tight_layout()
+                ax.set_title(label, fontsize=10)
+    label_panels(axes[:, 0])
+    handles = [hnd for ax in axes[0] for hnd in ax.get_legend_handles_labels()[0]]
+    fig.legend(handles, [hd.get_label() for hd in handles], loc="lower center", ncol=2, frameon=False, fontsize=9)
+    fig.suptitle(f"held-out examples, the models of seed {ex['seed']}", fontsize=10)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     return fig
 
 
@@ -125,6 +147,9 @@ def training_curves(results: Mapping[str, Any], window: int = 50):
         ax.axhline(c[ref].iloc[0], **REFERENCE_STYLE)
         ax.set(yscale="log", xlabel="update", ylabel="held-out MSE per pixel", title=title)
         ax.legend(frameon=False, fontsize=7)
+    for a in axes.flat:
+        integer_ticks(a)
+    label_panels(axes)
     fig.tight_layout()
     return fig
 
@@ -151,7 +176,8 @@ def object_errors(summary: pd.DataFrame) -> plt.Figure:
             ax.plot(g["horizon"], g["mean"], **kw)
             ax.fill_between(g["horizon"], g["low"], g["high"], color=kw["color"], alpha=0.2, lw=0)
         ax.set(xlabel="prediction horizon (steps of 4 frames)", title=title)
-    axes[0].legend(frameon=False, fontsize=8)
+        ax.set_xticks(sorted(summary["horizon"].unique()))
+    label_panels(axes)
     fig.suptitle(f"Objects in the predicted frames, {_counts(summary)}")
-    fig.tight_layout()
+    legend_below(fig, axes[0], ncol=3)
     return fig

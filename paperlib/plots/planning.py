@@ -7,11 +7,11 @@ import numpy as np
 import pandas as pd
 
 from ..analysis import curve, planning_auc_summary
-from . import style
+from . import PALETTE, integer_ticks, label_panels, style
 
 CRITIC_COLOURS = {
     "model_free": "#000000",
-    "model_free_nstep": "#999999",
+    "model_free_nstep": "#009e73",
     "one_step": "#d55e00",
     "multi_step": "#0072b2",
 }
@@ -47,9 +47,13 @@ def _panels(frame: pd.DataFrame, width: float, height: float):
     return fig, list(zip(axes[0], env_ids))
 
 
-def _band(ax, x, mid, low, high, critic: str, label: str, alpha: float = 0.15) -> None:
-    ax.plot(x, mid, color=CRITIC_COLOURS[critic], label=label)
-    ax.fill_between(x, low, high, color=CRITIC_COLOURS[critic], alpha=alpha)
+def _band(ax, x, mid, low, high, critic: str, label: str, alpha: float = 0.1) -> None:
+    """A curve and its band, the band's edges drawn thin so that overlapping bands stay apart."""
+    colour = CRITIC_COLOURS[critic]
+    ax.plot(x, mid, color=colour, label=label, lw=1.8)
+    ax.fill_between(x, low, high, color=colour, alpha=alpha, lw=0)
+    for edge in (low, high):
+        ax.plot(x, edge, color=colour, lw=0.6, alpha=0.6)
 
 
 def _label(critic: str, horizon: int) -> str:
@@ -71,7 +75,9 @@ def returns_figure(returns: pd.DataFrame, best: dict[tuple[str, str], int], poin
             ylabel="return (IQM over runs)",
             title=f"{env_id}: each critic at its best horizon, {_runs(data)} runs",
         )
+        integer_ticks(ax)
         ax.legend(fontsize=8)
+    label_panels([ax for ax, _ in panels])
     fig.tight_layout()
     return fig
 
@@ -91,6 +97,7 @@ def profiles_figure(profiles: pd.DataFrame) -> plt.Figure:
             title=f"{env_id}: performance profile, {int(p['runs'].max())} runs",
         )
         ax.legend(fontsize=8)
+    label_panels([ax for ax, _ in panels])
     fig.tight_layout()
     return fig
 
@@ -104,6 +111,8 @@ def auc_figure(returns: pd.DataFrame) -> plt.Figure:
     for ax, env_id in panels:
         s = summary[summary["env_id"] == env_id]
         horizons = sorted(h for h in s["horizon"].unique() if h > 0)
+        position = {h: i for i, h in enumerate(horizons)}  # horizons evenly spaced, labelled by n
+        shown = [c for c in CRITIC_COLOURS if c != "model_free" and (s["critic"] == c).any()]
         for critic in CRITIC_COLOURS:
             c = s[s["critic"] == critic].sort_values("horizon")
             if c.empty:
@@ -113,20 +122,21 @@ def auc_figure(returns: pd.DataFrame) -> plt.Figure:
                 m, low, high = (float(c[k].iloc[0]) for k in ("mean", "low", "high"))
                 ax.axhline(m, color=colour, ls="--", label=CRITIC_LABELS[critic])
                 if horizons and np.isfinite(low):
-                    ax.axhspan(low, high, color=colour, alpha=0.08)
+                    ax.axhspan(low, high, color=colour, alpha=0.06)
                 continue
+            dodge = 0.12 * (shown.index(critic) - (len(shown) - 1) / 2)  # side by side, never on top
+            x = [position[h] + dodge for h in c["horizon"]]
             yerr = np.clip(np.vstack([c["mean"] - c["low"], c["high"] - c["mean"]]), 0, None)
-            ax.errorbar(
-                c["horizon"], c["mean"], yerr=yerr, color=colour, marker="o", capsize=3, label=CRITIC_LABELS[critic]
-            )
+            ax.errorbar(x, c["mean"], yerr=yerr, color=colour, marker="o", capsize=3, label=CRITIC_LABELS[critic])
         ax.set(
             xlabel="horizon n",
             ylabel="return AUC (mean over episodes)",
             title=f"{env_id}: AUC, 95% bootstrap CI, {int(s['runs'].max())} runs",
         )
         if horizons:
-            ax.set_xticks(horizons)
+            ax.set_xticks(range(len(horizons)), [str(h) for h in horizons])
         ax.legend(fontsize=8)
+    label_panels([ax for ax, _ in panels])
     fig.tight_layout()
     return fig
 
@@ -165,11 +175,11 @@ def diagnostics_figure(
         row[0].legend(fontsize=7)
         for ax, (_, title, scale) in zip(row[1:], panels):
             ax.set(xlabel="episode", title=title, yscale=scale)
+    for ax in axes.flat:
+        integer_ticks(ax)
+    label_panels(axes)
     fig.tight_layout()
     return fig
-
-
-HORIZON_COLOURS = ("#0072b2", "#d55e00", "#009e73", "#cc79a7", "#e69f00", "#56b4e9")  # Okabe-Ito, by horizon
 
 
 def step_size_figure(evidence: pd.DataFrame, chosen: float | None = None) -> plt.Figure:
@@ -194,7 +204,7 @@ def step_size_figure(evidence: pd.DataFrame, chosen: float | None = None) -> plt
         for i, (h, g) in enumerate(e.groupby("horizon")):
             g = g.sort_values("critic_lr")
             label = "TD(0)" if critic == "model_free" else f"n = {h}"
-            colour = CRITIC_COLOURS[critic] if critic == "model_free" else HORIZON_COLOURS[i % len(HORIZON_COLOURS)]
+            colour = CRITIC_COLOURS[critic] if critic == "model_free" else PALETTE[i % len(PALETTE)]
             ax.errorbar(g["critic_lr"], g["auc"], yerr=g["auc_sem"], marker="o", capsize=3, label=label, color=colour)
         if chosen is not None:
             ax.axvline(chosen, color="#555555", ls=":", lw=1)
@@ -210,5 +220,6 @@ def step_size_figure(evidence: pd.DataFrame, chosen: float | None = None) -> plt
             title=f"{protocol}: {CRITIC_LABELS[critic]}{note}\n{runs} runs x {episodes} episodes per value",
         )
         ax.legend(fontsize=7)
+    label_panels(axes)
     fig.tight_layout()
     return fig

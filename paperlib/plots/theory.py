@@ -5,7 +5,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import pandas as pd
 
-from . import MODEL_COLOURS, style
+from . import MODEL_COLOURS, PALETTE, integer_ticks, label_panels, style
 
 # The "multi-step" rows of the compounding table are direct n-step models with error epsilon by construction.
 COMPOUNDING_LABELS = {"one_step": "one-step model composed n times", "multi_step": r"direct $\widehat{T}^n$ models"}
@@ -25,7 +25,7 @@ def plot_composition_gap(gap: pd.DataFrame) -> plt.Figure:
         1, len(approximations), figsize=(4.2 * len(approximations), 3.4), sharey=True, squeeze=False
     )
     kappas = sorted(gap.stochasticity.unique())
-    colours = plt.get_cmap("viridis")([i / max(len(kappas) - 1, 1) for i in range(len(kappas))])
+    colours = [PALETTE[i % len(PALETTE)] for i in range(len(kappas))]
     for ax, approximation in zip(axes[0], approximations):
         sub = gap[gap.approximation == approximation]
         for colour, kappa in zip(colours, kappas):
@@ -37,6 +37,9 @@ def plot_composition_gap(gap: pd.DataFrame) -> plt.Figure:
         ax.set_xlabel("horizon n")
     axes[0, 0].set_ylabel("TV to composed $T^n(s,\\cdot,\\pi)$\n(mean over s; band: MDPs' range)")
     axes[0, -1].legend(fontsize=8, title="stochasticity", title_fontsize=8)
+    for ax in axes.flat:
+        integer_ticks(ax)
+    label_panels(axes)
     fig.tight_layout()
     return fig
 
@@ -73,5 +76,8 @@ def plot_compounding_error(compounding: pd.DataFrame) -> plt.Figure:
         ax.set_xlabel("horizon n")
     axes[0, 0].set_ylabel(r"$\|\hat s_n - s_n\|_2$")
     axes[0, -1].legend(fontsize=8)
+    for ax in axes.flat:
+        integer_ticks(ax)
+    label_panels(axes)
     fig.tight_layout()
     return fig

@@ -1,0 +1,70 @@
+"""Executed notebooks for readers: current with the code, agreeing with the claims, their site in a browser."""
+
+import shutil
+import subprocess
+
+import nbformat
+import pandas as pd
+import pytest
+
+from paperlib import publish
+from paperlib.config import repo_root
+
+COMMITTED = repo_root() / "outputs" / "quick"
+NOTEBOOKS = sorted((COMMITTED / "notebooks").glob("*.ipynb"))
+BROWSER = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _text(nb: nbformat.NotebookNode) -> str:
+    parts = []
+    for cell in nb.cells:
+        for out in cell.get("outputs", []):
+            if out.get("output_type") == "stream":
+                parts.append(out["text"])
+            elif "text/plain" in out.get("data", {}):
+                parts.append(out["data"]["text/plain"])
+    return "\n".join(parts)
+
+
+@pytest.mark.skipif(not NOTEBOOKS, reason="no committed executed notebooks")
+def test_committed_notebooks_ran_on_the_committed_code():
+    assert publish.stale(NOTEBOOKS) == [], "re-execute the quick preset (paperlib reproduce --preset quick)"
+    names = {p.stem.split("--")[0] for p in NOTEBOOKS}
+    assert names == {"00_theory", "01_accuracy", "02_planning", "03_breakout", "04_report"}
+
+
+@pytest.mark.skipif(not NOTEBOOKS, reason="no committed executed notebooks")
+def test_committed_notebooks_print_the_committed_verdicts():
+    claims = pd.read_csv(COMMITTED / "claims.csv", keep_default_na=False, na_values=[""])
+    claims["env_id"] = claims["env_id"].fillna("")
+    for path in NOTEBOOKS:
+        name, _, env_id = path.stem.partition("--")
+        text = _text(nbformat.read(path, as_version=4))
+        rows = claims if name == "04_report" else claims[(claims["notebook"] == name) & (claims["env_id"] == env_id)]
+        assert len(rows), path.name
+        for r in rows.itertuples():
+            where = f"[{r.env_id}] " if r.env_id else ""
+            line = f"{r.verdict.upper():<13} {where}{r.description}"
+            assert line in text, f"{path.name} does not print the committed verdict: {line!r}"
+
+
+def test_the_site_of_executed_notebooks_opens_in_a_browser(smoke_reproduce, tmp_path):
+    """make docs builds the site from the committed executed notebooks (where there are none yet, from the
+    smoke run's, whose figures are not inline); a headless Chromium renders a page, figures included."""
+    if BROWSER is None:
+        pytest.skip("no Chromium here (.ci/run installs Debian's)")
+    notebooks = COMMITTED / "notebooks" if NOTEBOOKS else smoke_reproduce / "smoke" / "notebooks"
+    assert {p.name for p in notebooks.glob("*.ipynb")} >= {"00_theory.ipynb", "03_breakout.ipynb"}
+    index = publish.build_site(notebooks, tmp_path / "site")
+    page = tmp_path / "site" / "03_breakout.html"
+    assert page.name in index.read_text()
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run"]
+    flags += ["--disable-background-networking", "--disable-component-update", "--disable-sync"]
+    flags += [f"--user-data-dir={tmp_path / 'profile'}"]
+    shot = tmp_path / "site.png"
+    run = lambda *a: subprocess.run([BROWSER, *flags, *a], capture_output=True, text=True, timeout=120)  # noqa: E731
+    run(f"--screenshot={shot}", "--window-size=1200,1600", page.as_uri())
+    assert shot.exists() and shot.stat().st_size > 20_000  # a rendered page, not a blank one
+    dom = run("--dump-dom", page.as_uri()).stdout
+    assert "Atari Breakout" in dom
+    assert dom.count("data:image/png;base64") >= (4 if NOTEBOOKS else 1)  # the notebook's figures
