@@ -257,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--preset",
         default=default_preset(),
         choices=PRESETS,
-        help="smoke: seconds per notebook; quick: every notebook, about 43 min of runs on 2 cores; "
+        help="smoke: seconds per notebook; quick: every notebook in about 31 min on 2 cores; "
         "paper: appendix settings and 50 runs",
     )
     p_rep.add_argument("--only", nargs="+", metavar="NOTEBOOK", help="run only these notebooks (by name)")

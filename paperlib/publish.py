@@ -95,10 +95,11 @@ def build_site(notebooks: Path, site: Path, title: str = "paperlib: the executed
     from nbconvert import HTMLExporter
 
     site.mkdir(parents=True, exist_ok=True)
-    exporter = HTMLExporter(template_name="lab")
+    exporter = HTMLExporter(template_name="lab", embed_images=True)  # figures linked from markdown, embedded
     pages = []
     for path in sorted(Path(notebooks).glob("*.ipynb")):
-        body, _ = exporter.from_notebook_node(nbformat.read(path, as_version=4))
+        resources = {"metadata": {"path": str(path.parent)}}
+        body, _ = exporter.from_notebook_node(nbformat.read(path, as_version=4), resources=resources)
         page = site / f"{path.stem}.html"
         atomic_write(page, lambda tmp, body=body: tmp.write_text(body, encoding="utf-8"))
         pages.append(page)

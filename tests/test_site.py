@@ -40,7 +40,8 @@ def test_committed_notebooks_print_the_committed_verdicts():
     for path in NOTEBOOKS:
         name, _, env_id = path.stem.partition("--")
         text = _text(nbformat.read(path, as_version=4))
-        rows = claims if name == "04_report" else claims[(claims["notebook"] == name) & (claims["env_id"] == env_id)]
+        rows = claims if name == "04_report" else claims[claims["notebook"] == name]
+        rows = rows[rows["env_id"] == env_id] if env_id else rows  # a per-domain notebook: its domain's rows
         assert len(rows), path.name
         for r in rows.itertuples():
             where = f"[{r.env_id}] " if r.env_id else ""
