@@ -172,11 +172,7 @@ def cmd_tune_critic(args: argparse.Namespace) -> int:
     from .results import save_csv
     from .tuning import check_protocol, tune_critic_lr, tuned_horizons, tuning_path
 
-    try:
-        protocol = check_protocol(args.protocol, args.critic)
-    except ParameterError as e:
-        print(f"paperlib: {e}", file=sys.stderr)
-        return 2
+    protocol = check_protocol(args.protocol, args.critic)  # before any work; main() reports a bad one
     table = tune_critic_lr(args.env_id, args.critic, args.protocol, args.episodes, args.runs_per_lr, args.horizons)
     print(f"{args.env_id}, critic {args.critic}, protocol {args.protocol}: critic step sizes on tuning seeds")
     print(table.to_string(index=False))
