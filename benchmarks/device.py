@@ -23,9 +23,9 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from paperlib.config import CONTROL_ENV_IDS, torch_threads
-from paperlib.envs import EnvPopulation
-from paperlib.experiments import CONTROL_THREADS, AccuracyConfig, AccuracyExperiment
-from paperlib.rng import run_seeds
+from paperlib.control.envs import EnvPopulation
+from paperlib.control.experiments import CONTROL_THREADS, AccuracyConfig, AccuracyExperiment
+from paperlib.util.rng import run_seeds
 
 
 @dataclass

@@ -18,9 +18,9 @@ import time
 
 import torch
 
-from paperlib.experiments import torch_threads
-from paperlib.planning import CRITICS
-from paperlib.planning_experiment import JOB_EPISODES, SPEC, PlanningConfig, PlanningExperiment, populations
+from paperlib.control.experiments import torch_threads
+from paperlib.control.planning import CRITICS
+from paperlib.control.planning_experiment import JOB_EPISODES, SPEC, PlanningConfig, PlanningExperiment, populations
 
 
 def warm(cfg: PlanningConfig, episodes: int = 2) -> PlanningExperiment:

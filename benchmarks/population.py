@@ -15,11 +15,11 @@ import time
 
 import torch
 
-from paperlib.buffers import PopulationBuffer
 from paperlib.config import APPENDIX
-from paperlib.experiments import AccuracyConfig, AccuracyExperiment, run_seeds
-from paperlib.models import MultiStepModel, default_head_groups
-from paperlib.rng import RunStreams
+from paperlib.control.buffers import PopulationBuffer
+from paperlib.control.experiments import AccuracyConfig, AccuracyExperiment, run_seeds
+from paperlib.control.models import MultiStepModel, default_head_groups
+from paperlib.util.rng import RunStreams
 
 
 def time_experiment(cfg: AccuracyConfig, seeds: list[int]) -> float:

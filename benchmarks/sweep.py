@@ -23,8 +23,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from paperlib.experiments import JOB_EPISODES
-from paperlib.sweep import Task, build_tasks, connect, execute_task, run_sweep
+from paperlib.control.experiments import JOB_EPISODES
+from paperlib.runners.sweep import Task, build_tasks, connect, execute_task, run_sweep
 
 
 def small_grid() -> list[Task]:

@@ -37,7 +37,7 @@ def smoke_reproduce(tmp_path_factory):
     """``paperlib reproduce --preset smoke --only REPRODUCED --workers 2`` run once per session: the
     results root (``<root>/smoke/<notebook>/``), so each of these notebooks runs once for the tests
     that read it."""
-    from paperlib.cli import main
+    from paperlib.runners.cli import main
 
     root = tmp_path_factory.mktemp("reproduce")
     with pytest.MonkeyPatch.context() as mp:  # the session's own output root (caches included)
@@ -67,7 +67,7 @@ def planning_run(tmp_path_factory):
 @pytest.fixture(scope="session")
 def dask_client():
     """A LocalCluster of 2 single-threaded workers, as `paperlib sweep` starts by default on 2 cores."""
-    from paperlib.sweep import connect
+    from paperlib.runners.sweep import connect
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MPLBACKEND", "Agg")  # the workers' notebook kernels inherit it
@@ -81,7 +81,7 @@ def dask_client():
 def smoke_sweep(tmp_path_factory, dask_client):
     """A sweep of the smoke Cart Pole jobs of 01 (blocks of 1 run, both targets) and 02 (each learner
     alone, 2 runs): ``(base, tasks, result)``, results under ``base`` = ``<root>/smoke``."""
-    from paperlib.sweep import build_tasks, run_sweep
+    from paperlib.runners.sweep import build_tasks, run_sweep
 
     base = tmp_path_factory.mktemp("sweep") / "smoke"
     tasks = build_tasks("smoke", ["01_accuracy"], ["CartPole-v1"], runs_per_task=1)

@@ -10,8 +10,8 @@ import torch
 from conftest import run_notebook
 
 from paperlib.config import APPENDIX, ParameterError
-from paperlib.experiments import SPEC, AccuracyConfig, AccuracyExperiment, run_accuracy
-from paperlib.rollout import prediction_errors
+from paperlib.control.experiments import SPEC, AccuracyConfig, AccuracyExperiment, run_accuracy
+from paperlib.control.rollout import prediction_errors
 
 FAST = replace(APPENDIX["CartPole-v1"], transition_batches_per_episode=5, critic_batches_per_episode=5)
 CFG = AccuracyConfig(env_id="CartPole-v1", runs=2, episodes=3, max_horizon=4, hyperparams=FAST)

@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 import torch
 
-from paperlib import breakout as B
-from paperlib import breakout_experiment as V
-from paperlib import frame_models as M
+from paperlib.breakout import data as B
+from paperlib.breakout import experiment as V
+from paperlib.breakout import models as M
 from paperlib.config import ATARI_APPENDIX, ParameterError
 
 TINY = B.RecordConfig(

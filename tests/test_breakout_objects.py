@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from paperlib import breakout as B
-from paperlib import breakout_objects as O
+from paperlib.breakout import data as B
+from paperlib.breakout import objects as O
 
 
 @pytest.fixture(scope="module")

@@ -4,9 +4,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from paperlib import claims, previous_rules, report
 from paperlib.config import repo_root
-from paperlib.stats import bootstrap_ci, iqm, performance_profile, stratified_iqm_ci
+from paperlib.evidence import claims, previous_rules, report
+from paperlib.evidence.stats import bootstrap_ci, iqm, performance_profile, stratified_iqm_ci
 
 RUNS = 12
 

@@ -9,14 +9,14 @@ import pytest
 import torch
 from torch.overrides import TorchFunctionMode
 
-from paperlib import experiments, planning_experiment
-from paperlib.cli import main
 from paperlib.config import APPENDIX, ParameterError, resolve_device
-from paperlib.experiments import AccuracyConfig, AccuracyExperiment, run_accuracy
-from paperlib.planning import CRITICS
-from paperlib.planning_experiment import PlanningConfig, PlanningExperiment, run_planning
-from paperlib.rng import RunStreams
-from paperlib.sweep import build_tasks
+from paperlib.control import experiments, planning_experiment
+from paperlib.control.experiments import AccuracyConfig, AccuracyExperiment, run_accuracy
+from paperlib.control.planning import CRITICS
+from paperlib.control.planning_experiment import PlanningConfig, PlanningExperiment, run_planning
+from paperlib.runners.cli import main
+from paperlib.runners.sweep import build_tasks
+from paperlib.util.rng import RunStreams
 
 FAST = replace(
     APPENDIX["CartPole-v1"],

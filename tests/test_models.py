@@ -2,11 +2,11 @@
 
 import torch
 
-from paperlib.buffers import PopulationBuffer
-from paperlib.envs import Episodes
-from paperlib.models import MultiStepModel, OneStepModel, RewardModel, TerminationModel, encode_actions
-from paperlib.rng import RunStreams
-from paperlib.rollout import prediction_errors, sample_multi_step, sample_one_step
+from paperlib.control.buffers import PopulationBuffer
+from paperlib.control.envs import Episodes
+from paperlib.control.models import MultiStepModel, OneStepModel, RewardModel, TerminationModel, encode_actions
+from paperlib.control.rollout import prediction_errors, sample_multi_step, sample_one_step
+from paperlib.util.rng import RunStreams
 
 A_MAT = torch.tensor([[0.9, 0.2], [-0.2, 0.9]])
 B_MAT = torch.tensor([[0.3, -0.3], [0.1, 0.2]])  # column j: the push of action j
@@ -223,7 +223,7 @@ def test_one_step_rollout_of_a_linear_map_is_its_matrix_power():
 
 
 def test_action_windows_stop_at_the_episode_end_and_wrap_only_in_a_ring():
-    from paperlib.envs import action_windows
+    from paperlib.control.envs import action_windows
 
     actions = torch.tensor([[0, 1, 2, 3]])
     two_episodes = torch.tensor([[2, 1, 2, 1]])  # steps left from each index to its episode's end

@@ -3,8 +3,8 @@
 import pytest
 import torch
 
-from paperlib.nets import StackedAdam, StackedMLP
-from paperlib.rng import RunStreams
+from paperlib.control.nets import StackedAdam, StackedMLP
+from paperlib.util.rng import RunStreams
 
 
 def reference_mlp(x: torch.Tensor, weights, biases) -> torch.Tensor:

@@ -5,10 +5,10 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from paperlib import nbclean
-from paperlib.cli import main
 from paperlib.config import notebooks_dir
-from paperlib.execution import notebook_specs
+from paperlib.runners import nbclean
+from paperlib.runners.cli import main
+from paperlib.runners.execution import notebook_specs
 
 NOTEBOOKS = sorted(notebooks_dir().glob("*.ipynb"))
 
@@ -23,7 +23,7 @@ def test_notebook_is_clean_and_parameterised(path):
     nb = nbformat.reads(text, as_version=4)
     assert nb.metadata["kernelspec"]["name"] == "python3"
     assert nbclean._serialise(nbclean.clean(nbformat.reads(text, as_version=4))) == text, (
-        f"run: python -m paperlib.nbclean {path}"
+        f"run: python -m paperlib.runners.nbclean {path}"
     )
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert code[0].metadata.get("tags") == ["parameters"]
@@ -55,13 +55,13 @@ def test_cli_version_counts_and_domains_are_checked(capsys):
         with pytest.raises(SystemExit):
             main(argv)
         assert fragment in capsys.readouterr().err, argv
-    from paperlib.cli import build_parser
+    from paperlib.runners.cli import build_parser
 
     assert build_parser().parse_args(["reproduce"]).workers == 2  # as `make reproduce`
 
 
 def test_cli_reproduce_keeps_to_the_domains_asked_for(monkeypatch):
-    from paperlib import cli
+    from paperlib.runners import cli
 
     ran = []
     monkeypatch.setattr(cli, "_run_jobs", lambda jobs, *a: ran.extend((j[0].name, j[2]) for j in jobs))
@@ -72,7 +72,7 @@ def test_cli_reproduce_keeps_to_the_domains_asked_for(monkeypatch):
 
 
 def test_a_failed_notebook_is_reported_as_its_cell_and_error(tmp_path, capsys):
-    from paperlib.execution import NotebookFailed, run_notebook, specs_by_name
+    from paperlib.runners.execution import NotebookFailed, run_notebook, specs_by_name
 
     spec = specs_by_name(["02_planning"])[0]
     with pytest.raises(NotebookFailed) as failed:
@@ -110,7 +110,7 @@ def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(smoke_reproduc
 
 
 def test_cli_tuning_with_other_settings_never_overwrites_the_committed_sweep(tmp_path, monkeypatch, capsys):
-    from paperlib.tuning import reward_lr_path, tuning_path
+    from paperlib.control.tuning import reward_lr_path, tuning_path
 
     committed = [tuning_path("CartPole-v1"), reward_lr_path("CartPole-v1")]
     before = [p.read_bytes() for p in committed]
@@ -167,9 +167,9 @@ def test_readme_is_short_and_its_links_resolve():
 def test_every_runner_puts_a_domain_in_one_folder(spec, tmp_path, monkeypatch):
     """One layout: <root>/<preset>/<notebook>/[<env_id>/] for `paperlib reproduce`, `paperlib sweep` and
     a run with no output_dir, whose root is outputs/local/: never a preset's (committed) folder."""
-    from paperlib import sweep
     from paperlib.config import LOCAL, results_dir
-    from paperlib.execution import preset_jobs
+    from paperlib.runners import sweep
+    from paperlib.runners.execution import preset_jobs
 
     monkeypatch.setenv("PAPERLIB_OUTPUT_ROOT", str(tmp_path))
     for subdir, job in preset_jobs(spec, "quick"):
@@ -203,7 +203,7 @@ def test_the_report_refuses_a_domain_written_twice(tmp_path):
     """A stray table of the old layout beside a domain's own: the report names both files, never averages."""
     import pandas as pd
 
-    from paperlib import report
+    from paperlib.evidence import report
 
     rows = pd.DataFrame({"env_id": "CartPole-v1", "critic": "model_free", "horizon": 0, "run": [0, 1, 2], "auc": 1.0})
     for folder in ("02_planning/CartPole-v1", "02_planning"):

@@ -10,13 +10,13 @@ import pytest
 import torch
 from conftest import run_notebook
 
-from paperlib.buffers import PopulationBuffer
 from paperlib.config import APPENDIX, ParameterError
-from paperlib.envs import Episodes
-from paperlib.experiments import CRITIC_LR, TUNING_SEED
-from paperlib.models import MultiStepModel, OneStepModel, TerminationModel
-from paperlib.planning import CRITICS, algorithm1_target, bootstrap_exponent, n_step_target
-from paperlib.planning_experiment import (
+from paperlib.control.buffers import PopulationBuffer
+from paperlib.control.envs import Episodes
+from paperlib.control.experiments import CRITIC_LR, TUNING_SEED
+from paperlib.control.models import MultiStepModel, OneStepModel, TerminationModel
+from paperlib.control.planning import CRITICS, algorithm1_target, bootstrap_exponent, n_step_target
+from paperlib.control.planning_experiment import (
     LEARNER_CRITIC_LR,
     SPEC,
     PlanningConfig,
@@ -29,9 +29,9 @@ from paperlib.planning_experiment import (
     run_planning_grid,
     run_robustness,
 )
-from paperlib.rng import RunStreams, run_seeds
-from paperlib.rollout import policy_rollout, sample_multi_step, sample_one_step
-from paperlib.tuning import DOMAIN, LEARNER, PROTOCOLS, best_step_sizes, tuned_horizons, tuning_path
+from paperlib.control.rollout import policy_rollout, sample_multi_step, sample_one_step
+from paperlib.control.tuning import DOMAIN, LEARNER, PROTOCOLS, best_step_sizes, tuned_horizons, tuning_path
+from paperlib.util.rng import RunStreams, run_seeds
 
 A_MAT = np.array([[0.9, 0.2], [-0.2, 0.9]])
 B_MAT = np.array([[0.3, -0.3], [0.1, 0.2]])  # column j: the push of action j

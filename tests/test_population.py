@@ -6,8 +6,8 @@ import pandas as pd
 import torch
 
 from paperlib.config import APPENDIX
-from paperlib.experiments import AccuracyConfig, AccuracyExperiment
-from paperlib.rng import RunStreams
+from paperlib.control.experiments import AccuracyConfig, AccuracyExperiment
+from paperlib.util.rng import RunStreams
 
 # The appendix settings with fewer minibatches per episode, to keep the test fast.
 FAST = replace(APPENDIX["CartPole-v1"], transition_batches_per_episode=5, critic_batches_per_episode=5)
@@ -50,7 +50,7 @@ def test_run_r_of_a_population_equals_a_solo_run():
         assert int(rp.episodes.lengths[1]) == T
         torch.testing.assert_close(rp.episodes.obs[1, : T + 1], rs.episodes.obs[0, : T + 1])
         assert torch.equal(rp.episodes.actions[1, :T], rs.episodes.actions[0, :T])
-        for name in rs.measured:  # bit for bit: what lets a sweep split runs into blocks (paperlib.sweep)
+        for name in rs.measured:  # bit for bit: what lets a sweep split runs into blocks (paperlib.runners.sweep)
             assert torch.equal(rp.measured[name].mse[1], rs.measured[name].mse[0])
         for p, s in zip(_params(pop), _params(solo)):
             assert torch.equal(_slice(p, 1, 3), s)
@@ -59,7 +59,7 @@ def test_run_r_of_a_population_equals_a_solo_run():
 def test_a_planning_learner_alone_equals_its_slots_in_a_population():
     """A block of a sweep runs one learner (critic, n) on some runs: its numbers are, bit for bit, those
     of the same runs at the same n in a population of several horizons and more runs."""
-    from paperlib.planning_experiment import PlanningConfig, run_planning
+    from paperlib.control.planning_experiment import PlanningConfig, run_planning
 
     common = dict(env_id="CartPole-v1", critic="one_step", episodes=3, rollouts=2)
     pop = run_planning(PlanningConfig(horizons=(1, 2), runs=3, **common), progress=False)
@@ -93,7 +93,7 @@ def _lowbias32(x: int) -> int:
 def test_streams_are_the_documented_hash_chain():
     """A draw is lowbias32 chained over (seed, name, counters…) and mixed with the element index:
     a plain-Python reference of that chain must give the same bits (and so keeps them stable)."""
-    from paperlib.rng import stream_key
+    from paperlib.util.rng import stream_key
 
     seeds, counters, n = [0, 7, 2**32 - 1], (3, 2**31 + 5, 11), 9
     got = RunStreams(seeds).bits("plan", *counters, shape=(n,))
@@ -111,7 +111,7 @@ def test_streams_are_the_documented_hash_chain():
 
 
 def test_time_sums_do_not_depend_on_padding():
-    from paperlib.envs import time_sum
+    from paperlib.control.envs import time_sum
 
     g = torch.Generator().manual_seed(0)
     x = torch.randn(3, 37, generator=g)

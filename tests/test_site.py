@@ -7,8 +7,8 @@ import nbformat
 import pandas as pd
 import pytest
 
-from paperlib import publish
 from paperlib.config import repo_root
+from paperlib.runners import publish
 
 COMMITTED = repo_root() / "outputs" / "quick"
 NOTEBOOKS = sorted((COMMITTED / "notebooks").glob("*.ipynb"))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from paperlib.stats import crossed_bounds, resample_counts, studentized_bounds
+from paperlib.evidence.stats import crossed_bounds, resample_counts, studentized_bounds
 
 REPS = 1000  # simulated samples per case: a coverage of 0.95 is measured to about ±0.007
 RESAMPLES = 2000  # per interval; the claims use 9999 (fewer only add Monte Carlo noise to the quantiles)

@@ -11,9 +11,9 @@ from dataclasses import replace
 import pandas as pd
 import pytest
 
-from paperlib import sweep
-from paperlib.cli import main
-from paperlib.sweep import Task, build_tasks, run_sweep, task_dir
+from paperlib.runners import sweep
+from paperlib.runners.cli import main
+from paperlib.runners.sweep import Task, build_tasks, run_sweep, task_dir
 
 # The tables each notebook writes from its runs, and those derived from them.
 TABLES = {
@@ -77,7 +77,7 @@ def test_a_sweep_killed_and_started_again_equals_an_uninterrupted_one(smoke_swee
     uninterrupted, _, _ = smoke_sweep
     args = ["sweep", "--preset", "smoke", "--only", "01_accuracy", "--env-ids", "CartPole-v1"]
     args += ["--runs-per-task", "1", "--workers", "2", "--output-dir", str(tmp_path), "--quiet"]
-    command = [sys.executable, "-m", "paperlib.cli", *args]
+    command = [sys.executable, "-m", "paperlib.runners.cli", *args]
     base = tmp_path / "smoke"
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.time() + 240

@@ -1,4 +1,4 @@
-"""Unit tests of paperlib.theory (Sections 2-3 checked exactly) and a papermill run of 00_theory at smoke."""
+"""Unit tests of paperlib.control.theory (Sections 2-3 checked exactly) and a papermill run of 00_theory at smoke."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from paperlib import claims, theory
 from paperlib.config import ParameterError
+from paperlib.control import theory
+from paperlib.evidence import claims
 
 SMOKE = {"preset": "smoke"}
 
@@ -216,7 +217,7 @@ def test_notebook_fails_fast_on_a_bad_parameter(tmp_path):
 def test_committed_notebook_is_clean_and_has_checked_outputs():
     import nbformat
 
-    from paperlib import nbclean
+    from paperlib.runners import nbclean
 
     assert nbclean.main(["--check", str(theory.SPEC.path)]) == 0
     nb = nbformat.read(theory.SPEC.path, as_version=4)

@@ -6,7 +6,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from ..analysis import auc_summary, learning_curve, log_ratio_by_stage
+from ..evidence.analysis import auc_summary, learning_curve, log_ratio_by_stage
 from . import MODEL_COLOURS, MODEL_LABELS, integer_ticks, label_panels, style
 
 

@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from ..breakout_objects import NATIVE, locate
+from ..breakout.objects import NATIVE, locate
 from . import MODEL_COLOURS, MODEL_LABELS, integer_ticks, label_panels, legend_below, style
 
 REFERENCE_STYLE = {"color": "0.5", "linestyle": "--", "label": "copy last frame (reference)"}
@@ -23,7 +23,7 @@ def _counts(summary: pd.DataFrame) -> str:
 
 def error_by_horizon(summary: pd.DataFrame, title: str = "Held-out error on Breakout"):
     """Mean per-pixel squared error against horizon with 95% bootstrap bands over held-out episodes,
-    for both models (Fig. 5; ``breakout_experiment.summarise``)."""
+    for both models (Fig. 5; ``breakout.experiment.summarise``)."""
     style()
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     for model, group in summary.groupby("model", sort=False):
@@ -50,7 +50,7 @@ def _image(frame: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
 
 
 def _mark_objects(ax, frame: np.ndarray, marker: str, colour: str, label: str | None) -> None:
-    """Where ``breakout_objects.locate`` puts the paddle (a bar under it) and the ball (``marker``) in a
+    """Where ``breakout.objects.locate`` puts the paddle (a bar under it) and the ball (``marker``) in a
     frame, in that frame's pixels."""
     H, W = frame.shape[-2:]
     at = locate(frame[None]).iloc[0]
@@ -163,7 +163,7 @@ OBJECT_PANELS = (
 
 def object_errors(summary: pd.DataFrame) -> plt.Figure:
     """Where the predictions put the paddle and the ball, against horizon: mean over held-out episodes
-    with a 95% bootstrap band over episodes (``breakout_experiment.object_summary``)."""
+    with a 95% bootstrap band over episodes (``breakout.experiment.object_summary``)."""
     style()
     fig, axes = plt.subplots(1, len(OBJECT_PANELS), figsize=(5 * len(OBJECT_PANELS), 3.6))
     for ax, (metric, title) in zip(axes, OBJECT_PANELS):

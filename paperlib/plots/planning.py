@@ -6,7 +6,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from ..analysis import curve, planning_auc_summary
+from ..evidence.analysis import curve, planning_auc_summary
 from . import PALETTE, integer_ticks, label_panels, style
 
 CRITIC_COLOURS = {

@@ -13,8 +13,8 @@ import torch
 import torch.nn.functional as F
 import tqdm
 
-from .config import ParameterError, output_root
-from .results import atomic_path, write_json
+from ..config import ParameterError, output_root
+from ..util.results import atomic_path, write_json
 
 ENV_ID = "ALE/Breakout-v5"
 NOOP, FIRE, RIGHT, LEFT = 0, 1, 2, 3

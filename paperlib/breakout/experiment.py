@@ -14,19 +14,7 @@ import pandas as pd
 import torch
 import tqdm
 
-from . import claims
-from .breakout import (
-    FRAME_SIZES,
-    N_ACTIONS,
-    EpisodeData,
-    FrameDataset,
-    RecordConfig,
-    policy_scores,
-    split_episodes,
-)
-from .breakout_objects import position_errors
-from .claims import TRAINED, trained_table
-from .config import (
+from ..config import (
     ATARI_APPENDIX,
     DEVICES,
     TARGETS,
@@ -36,11 +24,23 @@ from .config import (
     ParameterError,
     torch_threads,
 )
-from .config import resolve_device as config_resolve_device
-from .frame_models import ARCHITECTURE, DELTA_OUT_SCALE, FrameEnsemble, FrameModelConfig, predict_multi, rollout
-from .results import save_torch
-from .rng import RunStreams, run_seeds
-from .stats import CURVE_RESAMPLES, interval_table
+from ..config import resolve_device as config_resolve_device
+from ..evidence import claims
+from ..evidence.claims import TRAINED, trained_table
+from ..evidence.stats import CURVE_RESAMPLES, interval_table
+from ..util.results import save_torch
+from ..util.rng import RunStreams, run_seeds
+from .data import (
+    FRAME_SIZES,
+    N_ACTIONS,
+    EpisodeData,
+    FrameDataset,
+    RecordConfig,
+    policy_scores,
+    split_episodes,
+)
+from .models import ARCHITECTURE, DELTA_OUT_SCALE, FrameEnsemble, FrameModelConfig, predict_multi, rollout
+from .objects import position_errors
 
 MODELS: tuple[str, ...] = ("one_step", "multi_step")
 REFERENCE = "copy_last"  # predicts that nothing moves: the error a model has to beat
@@ -324,7 +324,7 @@ def evaluate(
 ) -> pd.DataFrame:
     """Per-sample held-out error: one row per (seed, model, start, horizon): mse per pixel in [0, 1]²,
     and where the prediction puts the paddle and the ball against the true frame
-    (``breakout_objects.position_errors``: native pixels). Every seed is evaluated on the same start
+    (``breakout.objects.position_errors``: native pixels). Every seed is evaluated on the same start
     states; copying the last frame does not depend on the seed and is computed once, then listed under
     every seed."""
     for m in models.values():
@@ -367,7 +367,7 @@ METRICS = ("mse", "paddle_error", "ball_error", "ball_found_rate", "ball_shown_r
 def episode_errors(samples: pd.DataFrame) -> pd.DataFrame:
     """Per seed, held-out episode, model and horizon, over the episode's start states: the mean pixel
     error, the mean paddle error, of the true frames showing a ball the fraction whose prediction puts
-    it within ``breakout_objects.FOUND_WITHIN`` pixels (``ball_found_rate``) or shows one anywhere
+    it within ``breakout.objects.FOUND_WITHIN`` pixels (``ball_found_rate``) or shows one anywhere
     (``ball_shown_rate``), and the mean ball error where both show one. Start states of one episode
     share its frames, so the claims resample episodes, not start states."""
     g = samples.groupby(["seed", "episode", "model", "horizon"])

@@ -23,7 +23,7 @@ paper's side of the threshold (zero), is *contradicted* when it lies on the othe
 *Not testable*: fewer than ``MIN_UNITS`` units, a statistic equal on every unit (no spread to
 estimate), or a gate the claim names (Breakout: both models trained). Rule "exact" (the theory
 notebook's exact arithmetic): the largest (or smallest) value over the units against a tolerance.
-The rules these replaced, and their verdicts, are in ``paperlib.previous_rules``.
+The rules these replaced, and their verdicts, are in ``paperlib.evidence.previous_rules``.
 """
 
 from __future__ import annotations
@@ -996,7 +996,7 @@ BREAKOUT = (
         _ball_found_more,
         value="ball_found_rate",
         paper=OBJECTS_SENTENCE,
-        why="a ball counts only near its true position (breakout_objects.FOUND_WITHIN), so copying the last frame "
+        why="a ball counts only near its true position (breakout.objects.FOUND_WITHIN), so copying the last frame "
         "does not find a moving ball; " + _GATE_WHY,
     ),
 )

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .config import CONTROL_ENV_IDS, Param
+from ..config import CONTROL_ENV_IDS, Param
 
 
 def action_windows(

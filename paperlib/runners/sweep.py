@@ -27,9 +27,9 @@ from typing import Any, Iterator, Mapping, Sequence
 
 import pandas as pd
 
-from .config import CONTROL_ENV_IDS, NotebookSpec, Param, repo_root
+from ..config import CONTROL_ENV_IDS, NotebookSpec, Param, repo_root
+from ..util.results import read_meta, save_csv, write_json
 from .execution import one_thread, preset_jobs, run_notebook, specs_by_name
-from .results import read_meta, save_csv, write_json
 
 KINDS = ("block", "merge", "whole")
 DEFAULT_RUNS_PER_TASK = 10
@@ -223,7 +223,7 @@ def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
     its job's time recorded by `paperlib reproduce` in ``base``/timings.csv, or at the quick preset
     (the committed outputs/quick/timings.csv) scaled by the work (runs × episodes × horizons) of the
     task against that job's; a merge task: MERGE_SECONDS. NaN where nothing is known."""
-    from .report import timings
+    from ..evidence.report import timings
 
     recorded = {}
     for source in (repo_root() / "outputs" / "quick", Path(base)):  # this preset's own times win
@@ -500,7 +500,7 @@ def _write_status(base, tasks, done, failed, skipped, seconds, attempts) -> None
 def _logger(base: Path) -> logging.Logger:
     path = sweep_dir(base) / "sweep.log"
     path.parent.mkdir(parents=True, exist_ok=True)
-    log = logging.getLogger(f"paperlib.sweep.{path}")
+    log = logging.getLogger(f"paperlib.runners.sweep.{path}")
     log.setLevel(logging.INFO)
     log.propagate = False
     if not log.handlers:

@@ -9,7 +9,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch.func import functional_call, stack_module_state, vmap
 
-from .config import ATARI_APPENDIX, TARGETS, ParameterError
+from ..config import ATARI_APPENDIX, TARGETS, ParameterError
 
 # --------------------------------------------------------------------------------------------
 # Architecture

@@ -2,7 +2,7 @@
 
 Positions are in native pixels of the 210 × 160 screen (column, row of an object's centre),
 whatever the frame size: a frame area-averaged to H × W is read on its own grid and mapped back.
-The geometry was read off emulator frames against the RAM (``breakout.ram_objects``): the paddle
+The geometry was read off emulator frames against the RAM (``breakout.data.ram_objects``): the paddle
 occupies rows 189–192 and 16 columns, the ball 4 rows × 2 columns, the play area between the
 walls is columns 8–151, and the bricks end at row 92. The ball is searched for between the bricks
 and the paddle (rows 94–187); in the brick rows or on the paddle it is reported as not found.

@@ -10,12 +10,13 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from . import __version__, sweep
-from .config import CONTROL_ENV_IDS, DEVICES, PRESETS, ParameterError, default_preset, output_root, results_dir
+from .. import __version__
+from ..config import CONTROL_ENV_IDS, DEVICES, PRESETS, ParameterError, default_preset, output_root, results_dir
+from ..control.planning import CRITICS
+from ..control.tuning import PROTOCOLS, REWARD_CHECK_LRS, REWARD_CHECK_RUNS
+from . import sweep
 from .execution import NotebookFailed, notebook_specs, one_thread, preset_jobs, run_notebook, specs_by_name
-from .planning import CRITICS
 from .publish import build_site, collect
-from .tuning import PROTOCOLS, REWARD_CHECK_LRS, REWARD_CHECK_RUNS
 
 
 def cmd_list(_: argparse.Namespace) -> int:
@@ -114,7 +115,7 @@ def _longest_first(jobs: list, base: Path) -> list:
     """Jobs ordered so that the longest start first (fewer idle workers at the end): by the times an
     earlier run recorded in ``base``/timings.csv, else the later notebooks first (Breakout is the
     longest single job at the quick preset)."""
-    from .report import timings
+    from ..evidence.report import timings
 
     known = {(r.notebook, r.job): float(r.seconds) for r in timings(base).itertuples()}
     order = {name: i for i, name in enumerate(sorted({j[0].name for j in jobs}))}
@@ -125,8 +126,8 @@ def _record_timings(base: Path, times: list[tuple[str, str, float]], workers: in
     """Merge these runs' wall times into ``base``/timings.csv (a rerun replaces its own rows)."""
     import pandas as pd
 
-    from .report import timings
-    from .results import save_csv
+    from ..evidence.report import timings
+    from ..util.results import save_csv
 
     new = pd.DataFrame(times, columns=["notebook", "job", "seconds"]).assign(workers=workers)
     new["seconds"] = new["seconds"].round(1)
@@ -169,8 +170,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_tune_critic(args: argparse.Namespace) -> int:
-    from .results import save_csv
-    from .tuning import check_protocol, tune_critic_lr, tuned_horizons, tuning_path
+    from ..control.tuning import check_protocol, tune_critic_lr, tuned_horizons, tuning_path
+    from ..util.results import save_csv
 
     protocol = check_protocol(args.protocol, args.critic)  # before any work; main() reports a bad one
     table = tune_critic_lr(args.env_id, args.critic, args.protocol, args.episodes, args.runs_per_lr, args.horizons)
@@ -192,9 +193,9 @@ def cmd_tune_critic(args: argparse.Namespace) -> int:
 
 
 def cmd_check_reward_lr(args: argparse.Namespace) -> int:
-    from .experiments import JOB_EPISODES
-    from .results import save_csv
-    from .tuning import reward_lr_check, reward_lr_path
+    from ..control.experiments import JOB_EPISODES
+    from ..control.tuning import reward_lr_check, reward_lr_path
+    from ..util.results import save_csv
 
     table = reward_lr_check(args.env_id, args.lrs, args.episodes, args.runs)
     print(table.to_string(index=False))

@@ -11,11 +11,11 @@ from typing import Callable, Sequence
 
 import torch
 
+from ..config import ControlHyperparams
+from ..util.rng import RunStreams
 from .buffers import PopulationBuffer, Windows
-from .config import ControlHyperparams
 from .envs import Episodes
 from .nets import StackedAdam, StackedMLP
-from .rng import RunStreams
 
 # A critic target: windows of one step -> G (R, 1, B). The default is TD(0), Section 4.2's
 # G = r + γ Σ_{a'} π(a'|s') Q_target(s', a'); planning swaps in model-based targets.

@@ -15,9 +15,7 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
-from .agent import MeanActorCritic, TargetFn
-from .buffers import PopulationBuffer
-from .config import (
+from ..config import (
     APPENDIX,
     BLOCK_PARAMS,
     CONTROL_DEVICE_PARAM,
@@ -33,13 +31,15 @@ from .config import (
     run_blocks,
     torch_threads,
 )
+from ..util.results import check_rows, ordered, read_meta
+from ..util.rng import RunStreams, run_seeds
+from .agent import MeanActorCritic, TargetFn
+from .buffers import PopulationBuffer
 from .envs import EnvPopulation, Episodes, check_env_id
 from .models import MultiStepModel, OneStepModel
-from .results import check_rows, ordered, read_meta
-from .rng import RunStreams, run_seeds
 from .rollout import HorizonErrors, prediction_errors
 
-# The critic step size of each domain (the primary protocol of ``paperlib.tuning``): the learner of
+# The critic step size of each domain (the primary protocol of ``paperlib.control.tuning``): the learner of
 # 01_accuracy and every critic of 02_planning at every horizon. "Tuned from the list" of the appendix
 # (config.APPENDIX) by `paperlib tune-critic --env-id E`: TD(0)'s best mean return AUC on the tuning
 # seeds (TUNING_SEED), at the paper preset's budget, 20 runs per value on the same seeds; the evidence

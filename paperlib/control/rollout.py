@@ -11,9 +11,9 @@ from typing import Callable
 
 import torch
 
+from ..util.rng import RunStreams
 from .envs import Episodes, action_windows, time_sum
 from .models import MultiStepModel, OneStepModel
-from .rng import RunStreams
 
 PolicyFn = Callable[[torch.Tensor], torch.Tensor]  # states (R, B, d) -> π(·|s) (R, B, A)
 

@@ -7,7 +7,7 @@ from typing import Callable, Sequence
 
 import torch
 
-from .rng import RunStreams
+from ..util.rng import RunStreams
 
 
 def _as_batch(op: Callable[..., torch.Tensor], *stacks: torch.Tensor) -> torch.Tensor:

@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 import tqdm
 
-from .claims import EXACT_TOL
-from .config import APPENDIX, NotebookParams, NotebookSpec, Param, ParameterError
+from ..config import APPENDIX, NotebookParams, NotebookSpec, Param, ParameterError
+from ..evidence.claims import EXACT_TOL
 from .planning import BOOTSTRAPS, bootstrap_exponent  # Algorithm 1's exponent, as 02_planning uses it
 
 APPROXIMATIONS: tuple[str, ...] = ("exact", "mean", "mode")
@@ -566,7 +566,7 @@ def termination_fixed_points(p: TheoryParams, gamma: float = TERMINATION_GAMMA) 
 
 
 # --------------------------------------------------------------------------------------------
-# Deterministic text for the nbval-checked cells (the claims themselves: paperlib.claims).
+# Deterministic text for the nbval-checked cells (the claims themselves: paperlib.evidence.claims).
 # --------------------------------------------------------------------------------------------
 def fmt(x: float) -> str:
     """Six significant digits: stable text for nbval."""

@@ -8,23 +8,23 @@ from pathlib import Path
 
 import nbformat
 
-from .config import repo_root
-from .results import atomic_write
+from ..config import repo_root
+from ..util.results import atomic_write
 
-# The runners: how a notebook is started, never what it computes or draws. A change to them leaves the
-# executed notebooks current; a change to any other module of paperlib makes them stale.
-RUNNERS = ("cli.py", "execution.py", "nbclean.py", "publish.py", "sweep.py")
 STAMP = "paperlib"  # the executed notebook's metadata key
 
 
 def source_stamp() -> str:
-    """A hash of every paperlib module but the runners: the code whose change can change an output."""
+    """A hash of every paperlib module outside ``runners/``: the code whose change can change an output.
+    The runners decide how a notebook is started, never what it computes or draws, so a change to them
+    leaves the executed notebooks current."""
     h = hashlib.sha256()
     package = repo_root() / "paperlib"
     for path in sorted(package.rglob("*.py")):
-        if path.name in RUNNERS and path.parent == package:
+        rel = path.relative_to(package)
+        if rel.parts[0] == Path(__file__).parent.name:
             continue
-        h.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+        h.update(rel.as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()[:16]
 
 

@@ -8,9 +8,9 @@ from typing import Mapping
 
 import pandas as pd
 
+from ..config import PRESETS, NotebookSpec
+from ..util.results import atomic_write, read_meta, save_csv
 from . import claims, previous_rules
-from .config import PRESETS, NotebookSpec
-from .results import atomic_write, read_meta, save_csv
 
 # The per-unit summaries each notebook writes (in its folder, or in each domain's subfolder), by table name.
 SUMMARIES: dict[str, dict[str, str]] = {
@@ -287,7 +287,7 @@ def markdown(
         f"# Reproduction report, preset `{preset}`",
         "Asadi, Cater, Misra & Littman (2018), *Towards a Simple Approach to Multi-step Model-based RL*. "
         "Written by `notebooks/04_report.ipynb` from the summaries the other notebooks wrote; "
-        "every claim's statistic and rule are in `paperlib/claims.py`.",
+        "every claim's statistic and rule are in `paperlib/evidence/claims.py`.",
         "## Headlines",
         headline_markdown(table, preset),
         "Verdicts: " + ", ".join(f"{v} {counts.get(v, 0)}" for v in claims.VERDICTS) + ". " + RULE_TEXT,
@@ -300,15 +300,15 @@ def markdown(
             "## Planning verdicts with a step size per learner (robustness)",
             "The primary protocol gives every critic at every horizon its domain's one critic step size (the paper "
             "varied only the type of update). Here each (critic, n) has its own best step size on tuning seeds "
-            "(`paperlib.tuning`, committed in `outputs/tuning/planning/`); a verdict that differs between the two "
-            "columns depends on the step size.",
+            "(`paperlib.control.tuning`, committed in `outputs/tuning/planning/`); a verdict that differs between "
+            "the two columns depends on the step size.",
             _md_table(side),
         ]
     if not changes.empty:
         parts += [
             "## Verdicts under the rules these replaced",
             "Kept beside today's verdicts because the rules changed after earlier results were seen "
-            "(`paperlib.previous_rules` states each old rule; `why` says why it was replaced).",
+            "(`paperlib.evidence.previous_rules` states each old rule; `why` says why it was replaced).",
             _md_table(changes),
         ]
     parts.append("## Figures: ours, with the paper's captions (its source holds no images)")

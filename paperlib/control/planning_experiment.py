@@ -18,7 +18,7 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
-from .config import (
+from ..config import (
     APPENDIX,
     BLOCK_PARAMS,
     CONTROL_DEVICE_PARAM,
@@ -32,6 +32,8 @@ from .config import (
     run_blocks,
     torch_threads,
 )
+from ..util.results import check_rows, ordered
+from ..util.rng import run_seeds
 from .envs import Episodes, check_env_id, time_sum
 from .experiments import (
     CONTROL_THREADS,
@@ -44,11 +46,9 @@ from .experiments import (
 )
 from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel
 from .planning import BOOTSTRAPS, CRITICS, MODEL_CRITICS, critic_target
-from .results import check_rows, ordered
-from .rng import run_seeds
 from .rollout import prediction_errors
 
-# The robustness protocol's critic step size per (critic, n) ("learner" in ``paperlib.tuning``): each
+# The robustness protocol's critic step size per (critic, n) ("learner" in ``paperlib.control.tuning``): each
 # learner's own best return AUC on tuning seeds at the quick preset's budget, committed as
 # outputs/tuning/planning/learner_lr_<env>_<critic>.csv; tests/test_planning.py checks these are its
 # best. The multi-step critic at n = 1 is the one-step critic's estimator and takes its value.

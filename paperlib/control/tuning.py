@@ -24,11 +24,11 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from .config import APPENDIX, Param, repo_root
+from ..config import APPENDIX, Param, repo_root
+from ..util.rng import run_seeds
 from .experiments import CRITIC_LR, JOB_EPISODES, TUNING_SEED
 from .planning import CRITICS
 from .planning_experiment import LEARNER_CRITIC_LR, PlanningConfig, populations, run_planning
-from .rng import run_seeds
 
 
 @dataclass(frozen=True)

@@ -9,15 +9,15 @@ import sys
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from .config import NotebookSpec, ParameterError, resolve_device
+from ..config import NotebookSpec, ParameterError, resolve_device
 
 # Notebook order is the paper's order; each module holds its notebook's spec as SPEC.
 NOTEBOOK_MODULES: tuple[str, ...] = (
-    "paperlib.theory",
-    "paperlib.experiments",
-    "paperlib.planning_experiment",
-    "paperlib.breakout_experiment",
-    "paperlib.report",
+    "paperlib.control.theory",
+    "paperlib.control.experiments",
+    "paperlib.control.planning_experiment",
+    "paperlib.breakout.experiment",
+    "paperlib.evidence.report",
 )
 
 

@@ -2,7 +2,7 @@
 
 A cell whose source contains ``# NBVAL_CHECK_OUTPUT`` keeps its text outputs (nbval --nbval-lax
 compares exactly those); every other cell is stored with no output and a null execution count.
-Run as ``python -m paperlib.nbclean notebooks/*.ipynb`` (``--check`` only reports).
+Run as ``python -m paperlib.runners.nbclean notebooks/*.ipynb`` (``--check`` only reports).
 """
 
 from __future__ import annotations

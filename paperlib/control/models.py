@@ -11,10 +11,10 @@ from typing import Callable, Sequence
 import torch
 import torch.nn.functional as F
 
+from ..config import TARGETS, Param
+from ..util.rng import RunStreams
 from .buffers import PopulationBuffer, Windows, encode_actions
-from .config import TARGETS, Param
 from .nets import AdamGroups, HeadGroups, StackedAdam, StackedMLP, lanewise
-from .rng import RunStreams
 
 
 def fit(model, sample: Callable[[int], Windows]) -> torch.Tensor:

@@ -8,8 +8,8 @@ from typing import Sequence
 
 import torch
 
+from ..util.rng import RunStreams
 from .envs import Episodes, action_windows
-from .rng import RunStreams
 
 
 def encode_actions(actions: torch.Tensor, n_actions: int) -> torch.Tensor:

@@ -1,0 +1,1 @@
+"""The Breakout stack (paper Figs. 5-6): the episodes, the frame models, object positions, the experiment."""

@@ -1,0 +1,1 @@
+"""The control stack: environments, networks, models, the actor-critic, rollouts, critic targets, experiments."""

@@ -1,0 +1,1 @@
+"""Infrastructure with no reinforcement learning in it: counter-based random streams, atomic result files."""
