@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from paperlib.control.experiments import JOB_EPISODES
+from paperlib.control.experiments import DOMAIN_EPISODES
 from paperlib.runners.sweep import Task, build_tasks, connect, execute_task, run_sweep
 
 
@@ -67,7 +67,7 @@ def paper_costs(episodes: int) -> None:
     kinds += [("multi_step", 3), ("multi_step", 10)]
     print(f"paper preset, one block task (10 runs) each, its first {episodes} episodes, one core:")
     print(f"  {'domain':<15} {'task':<26} {'s/episode':>9} {'start':>6} {'episodes':>8} {'task, extrapolated':>18}")
-    for env_id in JOB_EPISODES["paper"]:
+    for env_id in DOMAIN_EPISODES["paper"]:
         for critic, n in kinds:
             task = paper_task(tasks, env_id, critic, n)
             short = replace(task, parameters={**task.parameters, "episodes": episodes})
@@ -75,7 +75,7 @@ def paper_costs(episodes: int) -> None:
                 wall = execute_task(short, tmp)["seconds"]
                 loop = experiment_seconds(Path(tmp), short)
             per, start = loop / episodes, wall - loop  # start: the kernel, imports, figures, claims
-            full = task.parameters.get("episodes", JOB_EPISODES["paper"][env_id])
+            full = task.parameters.get("episodes", DOMAIN_EPISODES["paper"][env_id])
             name = "01 accuracy, H = 30" if critic is None else f"02 {critic}"
             name += f" n={n}" if n else " n=all" if critic in ("model_free_nstep", "one_step") else ""
             hours = (start + per * full) / 3600

@@ -314,8 +314,6 @@ class NotebookSpec:
     title: str
     params: tuple[Param, ...]
     presets: Mapping[str, Mapping[str, Any]]  # preset -> {param: value}
-    # Each job is a dict of explicit parameters plus "subdir" (may be ""); default: one job.
-    jobs: Callable[[str], Sequence[Mapping[str, Any]]] = field(default=lambda preset: [{"subdir": ""}])
     # How `paperlib sweep` splits a job (its resolved parameters, runs per task) into blocks; None: the
     # job is one task. A notebook with blocks takes BLOCK_PARAMS.
     blocks: Callable[[Any, int], Sequence[Block]] | None = None
@@ -324,8 +322,12 @@ class NotebookSpec:
     table_order: Mapping[str, Callable[[Any], Any]] = field(default_factory=dict)
     # The typed parameters ``resolve`` returns: one field per parameter, the common ones included.
     config: type[NotebookParams] = NotebookParams
-    # The parameter naming a job's domain (its results' subfolder), for a notebook run once per domain.
+    # The parameter naming a job's domain (its results' subfolder), for a notebook run once per domain:
+    # one job per value the parameter allows.
     domain_param: str | None = None
+    # preset -> domain -> {param: value}: what a preset gives one domain over its own values. With
+    # ``presets`` the one source of a run's parameters, whichever way it is started (`resolve`).
+    domains: Mapping[str, Mapping[str, Mapping[str, Any]]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         names = {p.name for p in self.all_params}
@@ -335,6 +337,35 @@ class NotebookSpec:
             assert preset in PRESETS, (self.name, preset)
             unknown = set(values) - names
             assert not unknown, f"{self.name}: preset {preset} sets unknown {sorted(unknown)}"
+        assert not self.domains or self.domain_param, f"{self.name}: domains without a domain_param"
+        for preset, per_domain in self.domains.items():
+            assert preset in self.presets, (self.name, preset)
+            assert set(per_domain) <= set(self.domain_values()), (self.name, preset, sorted(per_domain))
+            for domain, values in per_domain.items():
+                unknown = set(values) - names | ({self.domain_param} & set(values))
+                assert not unknown, f"{self.name}: preset {preset}, {domain} sets {sorted(unknown)}"
+
+    def domain_values(self) -> tuple[Any, ...]:
+        """The domains this notebook runs once each (the choices of ``domain_param``); () if none."""
+        if self.domain_param is None:
+            return ()
+        return tuple(next(p for p in self.all_params if p.name == self.domain_param).choices)
+
+    def jobs(self, preset: str) -> list[dict[str, Any]]:
+        """The runs `paperlib reproduce` and `paperlib sweep` make of this notebook at ``preset``: one per
+        domain, giving the domain alone (everything else is the preset's, as `resolve` gives it to any
+        run), with its subfolder as "subdir"; else one run with "subdir" empty."""
+        if self.domain_param is None:
+            return [{"subdir": ""}]
+        return [{"subdir": str(d), self.domain_param: d} for d in self.domain_values()]
+
+    def preset_values(self, preset: str, domain: Any = None) -> dict[str, Any]:
+        """What ``preset`` gives a run of ``domain`` (None: the preset's own domain), before validation."""
+        values = dict(self.presets[preset])
+        if self.domain_param is not None:
+            domain = values.get(self.domain_param) if domain is None else domain
+            values.update(self.domains.get(preset, {}).get(domain, {}))
+        return values
 
     @property
     def all_params(self) -> tuple[Param, ...]:
@@ -372,20 +403,25 @@ def default_preset() -> str:
 def resolve(spec: NotebookSpec, given: Mapping[str, Any]) -> NotebookParams:
     """Validate a notebook's parameters (e.g. its ``globals()``) against its spec.
 
-    Explicit (non-None) values override the preset; every value is checked, and the first bad
-    one raises ParameterError naming the parameter, the value and what is allowed.
+    Explicit (non-None) values override the preset's values for the run's domain (``spec.domains``
+    over ``spec.presets``); every value is checked, and the first bad one raises ParameterError
+    naming the parameter, the value and what is allowed.
     """
     params = {p.name: p for p in spec.all_params}
     preset = params["preset"].check(given.get("preset") or default_preset())
     if preset not in spec.presets:
         raise params["preset"].fail(preset, f"notebook {spec.name} defines {sorted(spec.presets)}")
     values: dict[str, Any] = {"preset": preset}
+    domain = given.get(spec.domain_param) if spec.domain_param else None
+    if domain is not None:
+        domain = params[spec.domain_param].check(domain)  # before it picks the domain's preset values
+    defaults = spec.preset_values(preset, domain)
     for name, param in params.items():
         if name == "preset":
             continue
         value = given.get(name)
         if value is None:
-            value = spec.presets[preset].get(name)
+            value = defaults.get(name)
         values[name] = param.check(value)
     if "device" in values:
         resolve_device(values["device"])  # a GPU asked for and absent fails here, before any work

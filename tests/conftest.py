@@ -50,10 +50,11 @@ def smoke_reproduce(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def accuracy_run(tmp_path_factory):
-    """01_accuracy at the smoke preset in one process, as its Cart Pole job runs (both targets)."""
+    """01_accuracy at the smoke preset in one process with its defaults, as a run in Jupyter makes it: Cart Pole,
+    whose smoke preset compares both targets."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MPLBACKEND", "Agg")
-        return run_notebook("01_accuracy", tmp_path_factory.mktemp("accuracy"), compare_targets=True)
+        return run_notebook("01_accuracy", tmp_path_factory.mktemp("accuracy"))
 
 
 @pytest.fixture(scope="session")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import pandas as pd
 import torch
@@ -324,33 +324,37 @@ def load_accuracy(cfg: AccuracyConfig, out: Path, suffix: str = "") -> AccuracyR
     return AccuracyResult(cfg, err, returns, float(read_meta(paths[0]).get("seconds", float("nan"))))
 
 
-# Episodes per domain for `paperlib reproduce` (the notebook's own default is the preset's value).
-# Acrobot's episodes run to the 500-step limit while its policy is poor and its model batches are
-# 8x larger, so at the quick preset it gets fewer; the paper gives no episode counts.
-JOB_EPISODES = {
-    "smoke": {},
+# The episodes each preset gives a control domain, in 01_accuracy and 02_planning alike (smoke: the
+# preset's own). Acrobot's episodes run to the 500-step limit while its policy is poor and its model
+# batches are 8x larger, so at the quick preset it gets fewer; the paper gives no episode counts.
+DOMAIN_EPISODES = {
     "quick": {"CartPole-v1": 100, "Acrobot-v1": 50, "LunarLander-v3": 100},
     "paper": {"CartPole-v1": 300, "Acrobot-v1": 300, "LunarLander-v3": 1000},
 }
 
 
-def domain_jobs(preset: str) -> list[dict]:
-    """One `paperlib reproduce` job per control domain, each in its own subfolder with its episodes."""
-    jobs = []
-    for env_id in CONTROL_ENV_IDS:
-        job = {"subdir": env_id, "env_id": env_id}
-        if env_id in JOB_EPISODES[preset]:
-            job["episodes"] = JOB_EPISODES[preset][env_id]
-        jobs.append(job)
-    return jobs
+def domain_presets(extra: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None) -> dict[str, dict[str, dict]]:
+    """A control notebook's ``NotebookSpec.domains``: each preset's episodes per domain, with ``extra``
+    (preset -> domain -> parameters) on top."""
+    extra, out = extra or {}, {}
+    for preset in sorted(set(DOMAIN_EPISODES) | set(extra)):
+        for env_id in CONTROL_ENV_IDS:
+            values = dict(episodes=DOMAIN_EPISODES[preset][env_id]) if preset in DOMAIN_EPISODES else {}
+            values.update(extra.get(preset, {}).get(env_id, {}))
+            if values:
+                out.setdefault(preset, {})[env_id] = values
+    return out
 
 
-def _accuracy_jobs(preset: str) -> list[dict]:
-    jobs = domain_jobs(preset)
-    jobs[0]["compare_targets"] = True  # the delta/absolute comparison, on Cart Pole
-    if preset != "smoke":
-        jobs[0]["adam_check_episodes"] = 25  # where the shared step count mattered: the first episodes
-    return jobs
+# Cart Pole also runs the other target (the delta/absolute comparison) and, above smoke, the first
+# episodes again with one shared Adam step count, where the shared count mattered.
+ACCURACY_DOMAINS = domain_presets(
+    {
+        "smoke": {"CartPole-v1": dict(compare_targets=True)},
+        "quick": {"CartPole-v1": dict(compare_targets=True, adam_check_episodes=25)},
+        "paper": {"CartPole-v1": dict(compare_targets=True, adam_check_episodes=25)},
+    }
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -422,7 +426,6 @@ SPEC = NotebookSpec(
             seed=0,
             env_id="CartPole-v1",
             runs=10,
-            episodes=100,
             max_horizon=20,
             target="delta",
             compare_targets=False,
@@ -435,7 +438,6 @@ SPEC = NotebookSpec(
             seed=0,
             env_id="CartPole-v1",
             runs=50,
-            episodes=300,
             max_horizon=30,
             target="delta",
             compare_targets=False,
@@ -445,7 +447,7 @@ SPEC = NotebookSpec(
             from_sweep=False,
         ),
     },
-    jobs=_accuracy_jobs,
+    domains=ACCURACY_DOMAINS,
     blocks=_accuracy_blocks,
     config=AccuracyParams,
     domain_param="env_id",

@@ -41,7 +41,7 @@ from .experiments import (
     TUNING_SEED,
     PopulationExperiment,
     check_population_device,
-    domain_jobs,
+    domain_presets,
     transition_kwargs,
 )
 from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel
@@ -528,7 +528,6 @@ SPEC = PlanningSpec(
             seed=0,
             env_id="CartPole-v1",
             runs=10,
-            episodes=100,
             horizons=[1, 3, 10],
             critics=list(CRITICS),
             rollouts=1,
@@ -542,7 +541,6 @@ SPEC = PlanningSpec(
             seed=0,
             env_id="CartPole-v1",
             runs=50,
-            episodes=300,
             horizons=[1, 2, 3, 5, 7, 10],
             critics=list(CRITICS),
             rollouts=1,
@@ -553,7 +551,7 @@ SPEC = PlanningSpec(
             from_sweep=False,
         ),
     },
-    jobs=domain_jobs,
+    domains=domain_presets(),
     blocks=_planning_blocks,
     config=PlanningParams,
     domain_param="env_id",

@@ -26,7 +26,7 @@ import pandas as pd
 
 from ..config import APPENDIX, Param, repo_root
 from ..util.rng import run_seeds
-from .experiments import CRITIC_LR, JOB_EPISODES, TUNING_SEED
+from .experiments import CRITIC_LR, DOMAIN_EPISODES, TUNING_SEED
 from .planning import CRITICS
 from .planning_experiment import LEARNER_CRITIC_LR, PlanningConfig, populations, run_planning
 
@@ -45,7 +45,7 @@ class Protocol:
 
 DOMAIN = Protocol(
     "domain",
-    JOB_EPISODES["paper"],
+    DOMAIN_EPISODES["paper"],
     20,
     (),
     ("model_free",),
@@ -53,7 +53,7 @@ DOMAIN = Protocol(
 )
 LEARNER = Protocol(
     "learner",
-    JOB_EPISODES["quick"],
+    DOMAIN_EPISODES["quick"],
     10,
     (1, 3, 10),
     CRITICS,
@@ -181,7 +181,7 @@ def reward_lr_check(
 ) -> pd.DataFrame:
     """Does the appendix's reward step size train under Adam? The reward model's held-out error
     (on each episode before it trains on it) at each step size, one-step planning at n = 1, tuning seeds."""
-    episodes = episodes or JOB_EPISODES["quick"][env_id] // 2
+    episodes = episodes or DOMAIN_EPISODES["quick"][env_id] // 2
     rows = []
     for lr in lrs:
         cfg = PlanningConfig(

@@ -26,11 +26,31 @@ def cmd_list(_: argparse.Namespace) -> int:
             print(f"    {p.name:<16} {p.allowed():<40} {p.help}")
         for preset in PRESETS:
             if preset in spec.presets:
-                values = ", ".join(f"{k}={v}" for k, v in spec.presets[preset].items())
-                jobs = spec.jobs(preset)
-                print(f"    [{preset}] {values}  ({len(jobs)} job{'s' * (len(jobs) != 1)})")
+                print(_preset_lines(spec, preset))
         print()
     return 0
+
+
+def _preset_lines(spec, preset: str) -> str:
+    """A preset's values, and for a notebook run per domain a table of what each domain's run gets where
+    the domains differ: the parameters every runner resolves (`NotebookSpec.preset_values`)."""
+    jobs = spec.jobs(preset)
+    per_domain = [spec.preset_values(preset, d) for d in spec.domain_values()]
+    names = list(spec.presets[preset]) + [k for v in per_domain for k in v if k not in spec.presets[preset]]
+    varying = [k for k in dict.fromkeys(names) if len({repr(v.get(k)) for v in per_domain}) > 1]
+    shared = {k: v for k, v in spec.presets[preset].items() if k not in varying and k != spec.domain_param}
+    lines = [
+        f"    [{preset}] "
+        + ", ".join(f"{k}={v}" for k, v in shared.items())
+        + f"  ({len(jobs)} job{'s' * (len(jobs) != 1)})"
+    ]
+    if per_domain:
+        header = [spec.domain_param] + varying
+        rows = [[str(d)] + [str(v[k]) for k in varying] for d, v in zip(spec.domain_values(), per_domain)]
+        widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
+        for row in [header] + rows:
+            lines.append("        " + "  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip())
+    return "\n".join(lines)
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -193,7 +213,7 @@ def cmd_tune_critic(args: argparse.Namespace) -> int:
 
 
 def cmd_check_reward_lr(args: argparse.Namespace) -> int:
-    from ..control.experiments import JOB_EPISODES
+    from ..control.experiments import DOMAIN_EPISODES
     from ..control.tuning import reward_lr_check, reward_lr_path
     from ..util.results import save_csv
 
@@ -203,7 +223,7 @@ def cmd_check_reward_lr(args: argparse.Namespace) -> int:
     default = (
         tuple(args.lrs) == REWARD_CHECK_LRS
         and args.runs == REWARD_CHECK_RUNS
-        and episodes == JOB_EPISODES["quick"][args.env_id] // 2
+        and episodes == DOMAIN_EPISODES["quick"][args.env_id] // 2
     )
     name = f"reward_lr_{args.env_id}_{episodes}ep_{args.runs}x.csv"
     path = _tuning_output(args, reward_lr_path(args.env_id) if default else None, name)

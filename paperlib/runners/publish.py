@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import hashlib
 import html
+import json
 from pathlib import Path
 
 import nbformat
 
-from ..config import repo_root
+from ..config import repo_root, results_dir
 from ..util.results import atomic_write
 
 STAMP = "paperlib"  # the executed notebook's metadata key
@@ -112,3 +113,25 @@ def build_site(notebooks: Path, site: Path, title: str = "paperlib: the executed
     )
     atomic_write(index, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     return index
+
+
+def parameter_drift(base: Path, specs) -> list[str]:
+    """Where a result under ``base`` (outputs/<preset>/) was computed with other parameters than its
+    notebook's preset gives that (notebook, domain) today: one line per differing parameter, naming the
+    table. ``output_dir`` is where the run wrote, not what it computed, and is not compared."""
+    base = Path(base)
+    preset, out = base.name, []
+    for spec in specs:
+        if preset not in spec.presets:
+            continue
+        for job in spec.jobs(preset):
+            folder = results_dir(base.parent, spec, preset, job["subdir"] or None)
+            given = {k: v for k, v in job.items() if k != "subdir"}
+            want = spec.resolve({**given, "preset": preset, "output_dir": str(folder)}).as_dict()
+            for meta in sorted(folder.glob("*.meta.json")):
+                recorded = json.loads(meta.read_text()).get("params", {})
+                for name in sorted((set(want) | set(recorded)) - {"output_dir"}):
+                    if recorded.get(name) != want.get(name):
+                        table = meta.relative_to(base).as_posix().removesuffix(".meta.json")
+                        out.append(f"{table}: {name} recorded {recorded.get(name)!r}, preset gives {want.get(name)!r}")
+    return out
