@@ -61,8 +61,12 @@ def test_committed_results_record_the_parameters_their_preset_gives():
 def test_a_changed_preset_is_reported_against_the_committed_results():
     changed = {"quick": {**experiments.ACCURACY_DOMAINS["quick"], "Acrobot-v1": {"episodes": 60}}}
     specs = [replace(experiments.SPEC, domains={**experiments.ACCURACY_DOMAINS, **changed})]
-    drift = parameter_drift(QUICK, specs)
-    assert drift == ["01_accuracy/Acrobot-v1/auc_runs.csv: episodes recorded 50, preset gives 60"]
+    drift = parameter_drift(QUICK, specs)  # every table of the folder (here: the committed ones, at least)
+    assert "01_accuracy/Acrobot-v1/auc_runs.csv: episodes recorded 50, preset gives 60" in drift
+    assert all(
+        line.startswith("01_accuracy/Acrobot-v1/") and line.endswith("episodes recorded 50, preset gives 60")
+        for line in drift
+    ), drift
 
 
 def test_the_runners_write_the_same_tables(accuracy_run, tmp_path):

@@ -49,6 +49,28 @@ def test_committed_notebooks_print_the_committed_verdicts():
             assert line in text, f"{path.name} does not print the committed verdict: {line!r}"
 
 
+def test_a_notebooks_stamp_covers_the_engine_it_runs_and_nothing_else(tmp_path):
+    """Its imports, followed through the package (imports inside functions too), runners excluded."""
+    accuracy, breakout = (repo_root() / "notebooks" / f"{n}.ipynb" for n in ("01_accuracy", "03_breakout"))
+    names = {
+        n: {p.relative_to(repo_root() / "paperlib").as_posix() for p in publish.engine_modules(nb)}
+        for n, nb in (("01", accuracy), ("03", breakout))
+    }
+    assert {"control/models.py", "control/nets.py", "evidence/claims.py", "plots/accuracy.py"} <= names["01"]
+    assert not any(n.startswith(("breakout/", "runners/")) for n in names["01"])
+    assert {"breakout/models.py", "breakout/objects.py"} <= names["03"]
+    assert not any(n.startswith(("control/", "runners/")) for n in names["03"])
+    shutil.copytree(repo_root() / "paperlib", tmp_path / "paperlib", ignore=shutil.ignore_patterns("__pycache__"))
+    before = {nb: publish.source_stamp(nb, tmp_path) for nb in (accuracy, breakout)}
+    with open(tmp_path / "paperlib" / "breakout" / "models.py", "a") as f:
+        f.write("\n# a change\n")
+    assert publish.source_stamp(accuracy, tmp_path) == before[accuracy]
+    assert publish.source_stamp(breakout, tmp_path) != before[breakout]
+    with open(tmp_path / "paperlib" / "control" / "nets.py", "a") as f:  # reached only through other modules
+        f.write("\n# a change\n")
+    assert publish.source_stamp(accuracy, tmp_path) != before[accuracy]
+
+
 def test_the_site_of_executed_notebooks_opens_in_a_browser(smoke_reproduce, tmp_path):
     """make docs builds the site from the committed executed notebooks (where there are none yet, from the
     smoke run's, whose figures are not inline); a headless Chromium renders a page, figures included."""

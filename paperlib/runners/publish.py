@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import html
 import json
@@ -15,17 +16,53 @@ from ..util.results import atomic_write
 STAMP = "paperlib"  # the executed notebook's metadata key
 
 
-def source_stamp() -> str:
-    """A hash of every paperlib module outside ``runners/``: the code whose change can change an output.
-    The runners decide how a notebook is started, never what it computes or draws, so a change to them
-    leaves the executed notebooks current."""
+def _imported(tree: ast.AST, package: tuple[str, ...]) -> set[tuple[str, ...]]:
+    """The dotted names (as tuples) every import in ``tree`` names, relative ones resolved against
+    ``package`` (the importing module's package); for ``from m import x`` both m and m.x."""
+    out: set[tuple[str, ...]] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {tuple(a.name.split(".")) for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = package[: len(package) - node.level + 1] if node.level else ()
+            module = base + tuple(node.module.split(".") if node.module else ())
+            out |= {module} | {module + (a.name,) for a in node.names}
+    return out
+
+
+def engine_modules(notebook: Path, root: Path | None = None) -> list[Path]:
+    """The paperlib modules a notebook can run: those its code cells import, the modules they import
+    in turn (imports inside functions included) and their packages' ``__init__``, but ``runners/``,
+    which decides how a notebook is started, never what it computes or draws."""
+    package = (root or repo_root()) / "paperlib"
+    nb = nbformat.read(notebook, as_version=4)
+    code = "\n".join(
+        "\n".join(line for line in c.source.splitlines() if not line.lstrip().startswith(("%", "!")))
+        for c in nb.cells
+        if c.cell_type == "code"
+    )
+    todo, seen = [_imported(ast.parse(code), ())], set()
+    while todo:
+        for name in todo.pop():
+            if not name or name[0] != "paperlib" or (len(name) > 1 and name[1] == "runners"):
+                continue
+            for k in range(1, len(name) + 1):  # every package on the way runs its __init__
+                folder = package.joinpath(*name[1:k])
+                for path in (folder / "__init__.py", folder.with_suffix(".py")):
+                    if path.is_file() and path not in seen:
+                        seen.add(path)
+                        parts = ("paperlib", *path.relative_to(package).with_suffix("").parts)
+                        todo.append(_imported(ast.parse(path.read_text()), parts[:-1]))  # its package
+    return sorted(seen)
+
+
+def source_stamp(notebook: Path, root: Path | None = None) -> str:
+    """A hash of the engine a notebook runs (``engine_modules``): a change to any of them can change
+    its outputs, a change to any other module cannot."""
+    package = (root or repo_root()) / "paperlib"
     h = hashlib.sha256()
-    package = repo_root() / "paperlib"
-    for path in sorted(package.rglob("*.py")):
-        rel = path.relative_to(package)
-        if rel.parts[0] == Path(__file__).parent.name:
-            continue
-        h.update(rel.as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    for path in engine_modules(notebook, root):
+        h.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()[:16]
 
 
@@ -42,7 +79,7 @@ def stamp(executed: Path, source_notebook: Path, preset: str, job: str) -> None:
     """Record in an executed notebook's metadata the code and the notebook source that produced it."""
     nb = nbformat.read(executed, as_version=4)
     nb.metadata[STAMP] = {
-        "sources": source_stamp(),
+        "sources": source_stamp(source_notebook),
         "notebook": notebook_stamp(source_notebook),
         "preset": preset,
         "job": job,
@@ -52,11 +89,11 @@ def stamp(executed: Path, source_notebook: Path, preset: str, job: str) -> None:
 
 def stale(notebooks: list[Path]) -> list[str]:
     """The executed notebooks whose stamp is not the committed code's and notebook's (names)."""
-    now, out = source_stamp(), []
+    out = []
     for path in notebooks:
         meta = nbformat.read(path, as_version=4).metadata.get(STAMP, {})
         source = repo_root() / "notebooks" / f"{path.stem.split('--')[0]}.ipynb"
-        if meta.get("sources") != now or meta.get("notebook") != notebook_stamp(source):
+        if meta.get("sources") != source_stamp(source) or meta.get("notebook") != notebook_stamp(source):
             out.append(path.name)
     return out
 
