@@ -46,7 +46,7 @@ def _preset_lines(spec, preset: str) -> str:
     ]
     if per_domain:
         header = [spec.domain_param] + varying
-        rows = [[str(d)] + [str(v[k]) for k in varying] for d, v in zip(spec.domain_values(), per_domain)]
+        rows = [[str(d)] + [str(v.get(k)) for k in varying] for d, v in zip(spec.domain_values(), per_domain)]
         widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
         for row in [header] + rows:
             lines.append("        " + "  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip())
