@@ -36,6 +36,7 @@ benchmark: $(STAMP)
 	$(BIN)/python benchmarks/population.py
 	$(BIN)/python benchmarks/planning.py
 	$(BIN)/python benchmarks/sweep.py
+	$(BIN)/python benchmarks/models.py
 
 clean-venv:
 	rm -rf $(VENV)

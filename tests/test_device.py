@@ -243,7 +243,7 @@ def test_a_population_takes_a_resolved_device():
 def test_the_cli_passes_a_device_to_the_notebooks_that_take_one(tmp_path, monkeypatch, capsys):
     tasks = build_tasks("smoke", device="cpu")
     with_device = {t.notebook for t in tasks if t.parameters.get("device") == "cpu"}
-    assert with_device == {"01_accuracy", "02_planning", "03_breakout"}
+    assert with_device == {"01_accuracy", "02_planning", "03_breakout", "05_beyond"}
     assert all("device" not in t.parameters for t in build_tasks("smoke"))  # the presets' own
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     with pytest.raises(ParameterError, match="'device' = 'cuda'"):

@@ -30,7 +30,7 @@ def _text(nb: nbformat.NotebookNode) -> str:
 def test_committed_notebooks_ran_on_the_committed_code():
     assert publish.stale(NOTEBOOKS) == [], "re-execute the quick preset (paperlib reproduce --preset quick)"
     names = {p.stem.split("--")[0] for p in NOTEBOOKS}
-    assert names == {"00_theory", "01_accuracy", "02_planning", "03_breakout", "04_report"}
+    assert names == {"00_theory", "01_accuracy", "02_planning", "03_breakout", "04_report", "05_beyond"}
 
 
 @pytest.mark.skipif(not NOTEBOOKS, reason="no committed executed notebooks")

@@ -19,6 +19,16 @@ from paperlib.runners.sweep import Task, build_tasks, run_sweep, task_dir
 TABLES = {
     "01_accuracy": ["accuracy.csv", "returns.csv", "accuracy_absolute.csv", "auc_runs.csv", "auc.csv", "claims.csv"],
     "02_planning": ["planning.csv", "diagnostics.csv", "auc_runs.csv", "auc.csv", "claims.csv"],
+    "05_beyond": [
+        "accuracy.csv",
+        "returns.csv",
+        "planning.csv",
+        "diagnostics.csv",
+        "auc_runs.csv",
+        "planning_auc_runs.csv",
+        "long_horizon.csv",
+        "claims.csv",
+    ],
 }
 
 
@@ -37,7 +47,8 @@ def test_every_task_of_the_paper_preset_has_its_own_name():
     assert len({block.name, *(t.name for t in changed)}) == 5
     merge = next(t for t in tasks if t.kind == "merge")
     assert replace(merge, deps=merge.deps[1:]).name != merge.name  # another split of the runs: another merge
-    assert build_tasks("paper")[-1].notebook == "04_report" and len(build_tasks("paper")[-1].deps) == 8
+    # the report waits for 00, 03 and the merge of every domain of 01, 02 and 05
+    assert build_tasks("paper")[-1].notebook == "04_report" and len(build_tasks("paper")[-1].deps) == 2 + 3 * 3
 
 
 def test_blocks_cover_every_run_of_every_learner_once():
@@ -55,17 +66,18 @@ def test_blocks_cover_every_run_of_every_learner_once():
     assert len(blocks) == 4 * (1 + 1 + 1 + 6)
 
 
-@pytest.mark.parametrize("notebook", ["01_accuracy", "02_planning"])
-def test_block_split_merge_equals_one_process(notebook, smoke_sweep, accuracy_run, planning_run):
+@pytest.mark.parametrize("notebook", ["01_accuracy", "02_planning", "05_beyond"])
+def test_block_split_merge_equals_one_process(notebook, smoke_sweep, accuracy_run, planning_run, beyond_run):
     base, tasks, result = smoke_sweep
     assert result.ok and len(result.done) == len(tasks)
-    one_process = {"01_accuracy": accuracy_run, "02_planning": planning_run}[notebook]
+    one_process = {"01_accuracy": accuracy_run, "02_planning": planning_run, "05_beyond": beyond_run}[notebook]
     merged = base / notebook / "CartPole-v1"
     for name in TABLES[notebook]:
         assert (merged / name).read_bytes() == (one_process / name).read_bytes(), name
     assert (merged / f"{notebook}.ipynb").exists()  # the notebook ran on the merged tables
     blocks = [t for t in tasks if t.notebook == notebook and t.kind == "block"]
-    assert len(blocks) == {"01_accuracy": 4, "02_planning": 5}[notebook]
+    # 05: two settings, and TD(0), n-step, one-step, one-step-true-r-and-done, oracle, three critics at two horizons
+    assert len(blocks) == {"01_accuracy": 4, "02_planning": 5, "05_beyond": 2 + 5 + 3 * 2}[notebook]
     for t in blocks:  # each block in its own folder, with its executed notebook
         assert (task_dir(base, t.name) / f"{notebook}.ipynb").exists()
     status = pd.read_csv(base / "sweep" / "tasks.csv")

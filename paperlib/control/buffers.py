@@ -98,6 +98,18 @@ class Windows:
         last = runs + (slot + steps - 1) % buf.capacity
         return Lookahead(rewards, steps, self._take(buf.next_obs, last), self._take(buf.terminal, last))
 
+    def path(self, n: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The real n steps on from each start: actions a_t…a_{t+n−1} (R, H, B, n), −1 past the episode's
+        end; states s_{t+1}…s_{t+n} (R, H, B, n, d), arbitrary past it; and how many of the n steps the
+        episode has (R, H, B). The targets of every horizon l <= n along one window (``UnrolledModel``)."""
+        buf = self._buffer
+        runs = buf.run_offsets[:, None, None]
+        slot = self._first - runs
+        offs = torch.arange(n, device=buf.device)
+        ahead = runs[..., None] + (slot[..., None] + offs) % buf.capacity  # (R, H, B, n)
+        steps = torch.clamp(self._take(buf.steps_left, self._first), max=n)
+        return self._take(buf.action_windows(n), self._first), self._take(buf.next_obs, ahead), steps
+
     def action_onehots(self, n_actions: int) -> torch.Tensor:
         """(R, H, B, max_len * n_actions) one-hot a_t…a_{t+max_len−1}, zeros past the episode's end.
 
@@ -140,6 +152,8 @@ class PopulationBuffer:
     def add(self, ep: Episodes) -> None:
         """Append each run's episode (all runs at once)."""
         T = ep.actions.shape[1]
+        if ep.obs.shape[-1] != self.obs_dim:  # what the agent and the models see is what the buffer holds
+            raise ValueError(f"episodes of {ep.obs.shape[-1]} observed components for a buffer of {self.obs_dim}")
         if T > self.capacity:
             raise ValueError(f"an episode of {T} steps does not fit a buffer of capacity {self.capacity}")
         t = self._slots[None, :T]

@@ -89,6 +89,21 @@ def check_env_id(env_id: str) -> str:
     return Param("env_id", "str", "control domain", CONTROL_ENV_IDS).check(env_id)
 
 
+OBSERVE = ("full", "positions")
+# What ``observe="positions"`` keeps of each domain's observation: every component but the velocities.
+POSITIONS = {
+    "CartPole-v1": (0, 2),  # x, θ (drops ẋ, θ̇)
+    "Acrobot-v1": (0, 1, 2, 3),  # cos θ₁, sin θ₁, cos θ₂, sin θ₂ (drops θ̇₁, θ̇₂)
+    "LunarLander-v3": (0, 1, 4, 6, 7),  # x, y, angle, the two leg contacts (drops vx, vy, angular velocity)
+}
+
+
+def observed_columns(env_id: str, observe: str, obs_dim: int) -> tuple[int, ...]:
+    """The components of ``env_id``'s observation an agent and its models see under ``observe``."""
+    Param("observe", "str", "what of the state the agent and the models see", OBSERVE).check(observe)
+    return tuple(range(obs_dim)) if observe == "full" else POSITIONS[check_env_id(env_id)]
+
+
 class EnvPopulation:
     """R independent copies of one environment, seeded per run, played one episode at a time.
 
@@ -100,24 +115,29 @@ class EnvPopulation:
     runs' observations there and one of their actions back per step, and one of the episode.
     """
 
-    def __init__(self, env_id: str, seeds: Sequence[int]):
+    def __init__(self, env_id: str, seeds: Sequence[int], observe: str = "full"):
         self.env_id = check_env_id(env_id)
         self.envs = [gym.make(env_id) for _ in seeds]
         self.seeds = [int(s) for s in seeds]
         self.episodes_played = 0
         space = self.envs[0].observation_space
-        self.obs_dim = int(np.prod(space.shape))
+        # Under partial observability the hidden components never leave ``play``: the episodes, and so
+        # the agent, the buffer and every model, hold only the observed columns.
+        self.observe = observe
+        self.columns = observed_columns(env_id, observe, int(np.prod(space.shape)))
+        self._keep = None if observe == "full" else list(self.columns)
+        self.obs_dim = len(self.columns)
         self.n_actions = int(self.envs[0].action_space.n)
         self.max_steps = int(self.envs[0].spec.max_episode_steps)
-        self.low = torch.as_tensor(space.low, dtype=torch.float32, device="cpu").flatten()
-        self.high = torch.as_tensor(space.high, dtype=torch.float32, device="cpu").flatten()
+        self.low = torch.as_tensor(space.low, dtype=torch.float32, device="cpu").flatten()[list(self.columns)]
+        self.high = torch.as_tensor(space.high, dtype=torch.float32, device="cpu").flatten()[list(self.columns)]
 
     def play(self, act: Callable[[torch.Tensor, int], torch.Tensor], device: str | torch.device = "cpu") -> Episodes:
         """Play one episode in every run; ``act(obs (R, obs_dim), t) -> actions (R,)`` takes and returns
         tensors on ``device``, where the episodes are returned."""
         device = torch.device(device)
         R, T = len(self.envs), self.max_steps
-        obs = np.zeros((R, T + 1, self.obs_dim), dtype=np.float32)
+        obs = np.zeros((R, T + 1, self.envs[0].observation_space.shape[0]), dtype=np.float32)
         actions = np.zeros((R, T), dtype=np.int64)
         rewards = np.zeros((R, T), dtype=np.float32)
         lengths = np.zeros(R, dtype=np.int64)
@@ -130,7 +150,8 @@ class EnvPopulation:
         t = 0
         while active.any():
             # Reading the actions is the one wait for the device per step: the environments need them.
-            a = act(torch.from_numpy(obs[:, t]).to(device, non_blocking=True), t).cpu().numpy()
+            now = obs[:, t] if self._keep is None else np.ascontiguousarray(obs[:, t][:, self._keep])
+            a = act(torch.from_numpy(now).to(device, non_blocking=True), t).cpu().numpy()
             for r in np.flatnonzero(active):
                 o, rew, term, trunc, _ = self.envs[r].step(int(a[r]))
                 obs[r, t + 1], actions[r, t], rewards[r, t] = o, a[r], rew
@@ -138,8 +159,9 @@ class EnvPopulation:
                     active[r], lengths[r], terminated[r] = False, t + 1, term
             t += 1
         self.episodes_played += 1
+        seen = obs[:, : t + 1] if self._keep is None else np.ascontiguousarray(obs[:, : t + 1][..., self._keep])
         return Episodes(
-            torch.from_numpy(obs[:, : t + 1]),
+            torch.from_numpy(seen),
             torch.from_numpy(actions[:, :t]),
             torch.from_numpy(rewards[:, :t]),
             torch.from_numpy(lengths),

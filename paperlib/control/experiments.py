@@ -35,8 +35,8 @@ from ..util.results import check_rows, ordered, read_meta
 from ..util.rng import RunStreams, run_seeds
 from .agent import MeanActorCritic, TargetFn
 from .buffers import PopulationBuffer
-from .envs import EnvPopulation, Episodes, check_env_id
-from .models import MultiStepModel, OneStepModel
+from .envs import OBSERVE, EnvPopulation, Episodes, check_env_id
+from .models import LinearModel, MultiStepModel, OneStepModel, UnrolledModel
 from .rollout import HorizonErrors, prediction_errors
 
 # The critic step size of each domain (the primary protocol of ``paperlib.control.tuning``): the learner of
@@ -80,9 +80,16 @@ class AccuracyConfig:
     # counts (nets.StackedAdam), kept to measure what the change did.
     shared_adam_steps: bool = False
     device: str = "cpu"  # where the population's tensors live (the environments run on the host)
+    # Beyond the paper: which transition models learn beside the agent, and what of the state they and
+    # the agent see (envs.OBSERVE). The paper's: the one-step and multi-step models, full observations.
+    models: tuple[str, ...] = ("one_step", "multi_step")
+    observe: str = "full"
 
     def __post_init__(self) -> None:
         check_env_id(self.env_id)
+        for name in self.models:
+            Param("models", "str", "", MODELS).check(name)
+        Param("observe", "str", "", OBSERVE).check(self.observe)
         Param("runs", "int", "", minimum=1).check(self.runs)
         Param("episodes", "int", "", minimum=1).check(self.episodes)
         Param("max_horizon", "int", "", minimum=1).check(self.max_horizon)
@@ -130,11 +137,12 @@ class PopulationExperiment:
         hp: ControlHyperparams,
         critic_lr: float | Sequence[float],
         device: str = "cpu",
+        observe: str = "full",
     ):
         self.hp, self.seeds = hp, list(seeds)
         self.device = torch.device(check_population_device(device))
         self.streams = RunStreams(self.seeds, self.device)
-        self.envs = EnvPopulation(env_id, self.seeds)
+        self.envs = EnvPopulation(env_id, self.seeds, observe)
         self.agent = MeanActorCritic(self.streams, self.envs.obs_dim, self.envs.n_actions, hp, critic_lr)
         self.buffer = PopulationBuffer(len(self.seeds), hp.buffer_size, self.envs.obs_dim, self.device)
         self.models: dict[str, Any] = {}
@@ -170,19 +178,19 @@ class AccuracyExperiment(PopulationExperiment):
         hp = cfg.hp
         lr = critic_lr if critic_lr is not None else (cfg.critic_lr or CRITIC_LR[cfg.env_id])
         seeds = seeds if seeds is not None else run_seeds(cfg.seed, cfg.runs, cfg.first_run)
-        super().__init__(cfg.env_id, seeds, hp, lr, cfg.device)
+        super().__init__(cfg.env_id, seeds, hp, lr, cfg.device, cfg.observe)
         d, A = self.envs.obs_dim, self.envs.n_actions
         common = transition_kwargs(hp, self.envs, cfg.target, cfg.transition_lr)
-        self.models = (
-            {
-                "one_step": OneStepModel(self.streams, d, A, **common),
-                "multi_step": MultiStepModel(self.streams, d, A, cfg.max_horizon, **common),
-            }
-            if with_models
-            else {}
-        )
+        build = {
+            "one_step": lambda: OneStepModel(self.streams, d, A, **common),
+            "multi_step": lambda: MultiStepModel(self.streams, d, A, cfg.max_horizon, **common),
+            "unrolled": lambda: UnrolledModel(self.streams, d, A, cfg.max_horizon, **common),
+            "linear": lambda: LinearModel(self.streams, d, A, cfg.target, low=common["low"], high=common["high"]),
+        }
+        self.models = {name: build[name]() for name in cfg.models} if with_models else {}
         if cfg.shared_adam_steps:
-            for opt in (self.agent.actor_opt, self.agent.critic_opt, *(m.opt for m in self.models.values())):
+            models = (m.opt for m in self.models.values() if hasattr(m, "opt"))
+            for opt in (self.agent.actor_opt, self.agent.critic_opt, *models):
                 opt.share_step_count()
 
     def measure(self, ep: Episodes) -> dict[str, HorizonErrors]:
@@ -295,7 +303,8 @@ def run_accuracy(
     return AccuracyResult(cfg, err_df, return_order(pd.concat(returns)), time.perf_counter() - start)
 
 
-MODELS = ("one_step", "multi_step")
+# The transition models an accuracy experiment can train: the paper's two, then two beyond it.
+MODELS = ("one_step", "multi_step", "unrolled", "linear")
 
 
 def error_order(errors: pd.DataFrame) -> pd.DataFrame:

@@ -1,4 +1,4 @@
-"""Learned models of a population's environments: one-step and multi-step transitions, reward, termination.
+"""Learned models of a population's environments: transitions (one-step, multi-step, unrolled, linear), reward, ends.
 
 Every model holds R independent sets of weights (one per run) and shares the interface
 ``predict`` / ``loss(windows)`` / ``update(buffer, episode)``.
@@ -237,6 +237,153 @@ class MultiStepModel(TransitionModel):
         padded[..., :L] = actions
         start = state[:, None].expand(-1, self.slots, -1, -1)
         return self._heads(start, padded[:, None].expand(-1, self.slots, -1, -1))[:, :L]
+
+
+class UnrolledModel(OneStepModel):
+    """T̂¹(s, a) trained through its own rollouts: the error of its l-fold composition, averaged over
+    l = 1…H (Abbeel, Coates, Quigley & Ng 2005; Venkatraman, Hebert & Bagnell 2015). Not the paper's.
+
+    The one-step model's network and step size, composed like it for n-step predictions; only the
+    loss differs. Each update rolls ``batch_size`` start states H steps along the executed actions, so
+    it scores as many target states as a multi-step update (``batch_size`` per horizon) wherever the
+    episode runs H steps on, and step l of every window comes from the one rollout. Step l is scored
+    in the units of the l-step target (its standard deviation in the buffer, as the multi-step
+    model's head l), so with H = 1 the loss is the one-step model's. The gradient runs back through
+    the rollout by autograd: each composed step is a call of the stacked MLP, whose hand-written
+    backward also returns the gradient of its input (``nets._StackedForward``), first derivatives
+    being all this needs.
+    """
+
+    def __init__(
+        self,
+        streams: RunStreams,
+        obs_dim: int,
+        n_actions: int,
+        horizon: int,
+        hidden: int,
+        lr: float,
+        batches: int,
+        batch_size: int,
+        target: str = "delta",
+        name: str = "unrolled",
+        **bounds,
+    ):
+        Param("horizon", "int", "steps the loss unrolls", minimum=1).check(horizon)
+        super().__init__(streams, obs_dim, n_actions, hidden, lr, batches, batch_size, target, name, **bounds)
+        self.unroll = int(horizon)
+        self.loss_scale = torch.ones(streams.runs, self.unroll, obs_dim, device=streams.device)
+
+    def loss(self, w: Windows) -> torch.Tensor:
+        """Sum over runs of the mean over l of the mean squared error of ŝ_l = T̂¹(…T̂¹(s_t, a_t)…) in
+        l-step target units, each l over the windows whose episode has l steps on."""
+        actions, truth, steps = w.path(self.unroll)  # (R, 1, B, H), (R, 1, B, H, d), (R, 1, B)
+        s, errors = w.start[:, 0], []
+        for l in range(self.unroll):
+            # Past an episode's end the rollout goes on with action 0; those steps are not scored.
+            s = self.predict(s, actions[:, 0, :, l].clamp(min=0))
+            errors.append((((s - truth[:, 0, :, l]) / self.loss_scale[:, l, None]) ** 2).mean(-1))
+        sq = torch.stack(errors, -1)  # (R, B, H)
+        live = torch.arange(self.unroll, device=sq.device) < steps[:, 0, :, None]
+        per_l = torch.where(live, sq, torch.zeros_like(sq)).sum(1) / live.sum(1).clamp(min=1)  # (R, H)
+        scored = live.any(1)
+        per_run = (per_l * scored).sum(-1) / scored.sum(-1).clamp(min=1)
+        return (per_run * w.valid[:, 0]).sum()
+
+    @torch.no_grad()
+    def refresh_statistics(self, buffer: PopulationBuffer, episode: int, samples: int = 512) -> None:
+        """The network's statistics as the one-step model's, and the scale of each l-step target."""
+        super().refresh_statistics(buffer, episode, samples)
+        lengths = range(1, self.unroll + 1)
+        w = buffer.sample_windows(self.streams, (f"{self.name}/scale", episode), lengths, samples, self.unroll)
+        std = self._raw_target(w).std(2).clamp(min=1e-3)  # (R, H, d)
+        self.loss_scale = torch.where(w.valid[..., None], std, self.loss_scale)
+        self.loss_scale[:, 0] = self.target_std[:, 0]  # step 1 in the network's own units, exactly
+
+    def update(self, buffer: PopulationBuffer, episode: int) -> torch.Tensor:
+        self.refresh_statistics(buffer, episode)
+        self.updates += self.batches
+        return fit(
+            self,
+            lambda b: buffer.sample_windows(self.streams, (self.name, episode, b), [1], self.batch_size, self.unroll),
+        )
+
+
+class LinearModel:
+    """A one-step linear model, s_{t+1} − s_t ≈ [s̃_t, onehot(a_t)] W (or s_{t+1} itself), fitted in
+    closed form to every transition of each run's buffer after each episode. Not the paper's.
+
+    Ridge least squares on the standardised state s̃ (the transition models' inputs), in float64; the
+    one-hot action columns are each action's intercept, and the penalty, ``ridge`` × the number of
+    transitions, is on the state's weights only: the reference that is well specified wherever the
+    dynamics are linear. n-step predictions compose it, like the one-step model's, projected onto the
+    observation space.
+    """
+
+    def __init__(
+        self,
+        streams: RunStreams,
+        obs_dim: int,
+        n_actions: int,
+        target: str = "delta",
+        ridge: float = 1e-6,
+        name: str = "linear",
+        low: torch.Tensor | None = None,
+        high: torch.Tensor | None = None,
+    ):
+        Param("target", "str", "what the models regress", TARGETS).check(target)
+        Param("ridge", "float", "ridge penalty per transition", minimum=0).check(ridge)
+        self.streams, self.name, self.target, self.ridge = streams, name, target, ridge
+        self.obs_dim, self.n_actions = obs_dim, n_actions
+        R, dev, p = streams.runs, streams.device, obs_dim + n_actions
+        self.weights = torch.zeros(R, p, obs_dim, dtype=torch.float64, device=dev)
+        self.state_mean, self.state_std = torch.zeros(R, obs_dim, device=dev), torch.ones(R, obs_dim, device=dev)
+        unbounded = torch.full((obs_dim,), float("inf"), device=dev)
+        self.low = -unbounded if low is None else torch.as_tensor(low, device=dev).float()
+        self.high = unbounded if high is None else torch.as_tensor(high, device=dev).float()
+        self.updates = 0
+
+    def _features(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """state (R, N, d), action (R, N) -> (R, N, d + A) float64."""
+        x = (state - self.state_mean[:, None]) / self.state_std[:, None]
+        return torch.cat([x, F.one_hot(action.clamp(min=0), self.n_actions).float()], -1).double()
+
+    def predict(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """state (R, B, d), action (R, B) -> ŝ_{t+1} (R, B, d)."""
+        out = torch.bmm(self._features(state, action), self.weights).float()
+        return torch.clamp(state + out if self.target == "delta" else out, self.low, self.high)
+
+    def rollout(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """ŝ_h for h = 1…L, composing the model: actions (R, B, L) -> (R, L, B, d)."""
+        preds, s = [], state
+        for h in range(actions.shape[-1]):
+            s = self.predict(s, actions[..., h])
+            preds.append(s)
+        return torch.stack(preds, 1)
+
+    def loss(self, w: Windows) -> torch.Tensor:
+        """Sum over runs of the one-step mean squared error in units of each state component's std."""
+        pred = self.predict(w.start[:, 0], w.actions[:, 0, :, 0])
+        sq = (((pred - w.end[:, 0]) / self.state_std[:, None]) ** 2).mean((1, 2))
+        return (sq * w.valid[:, 0]).sum()
+
+    @torch.no_grad()
+    def update(self, buffer: PopulationBuffer, episode: int) -> torch.Tensor:
+        """Refit on every stored transition of each run: (XᵀX + λnI′) W = XᵀY, I′ sparing the actions' columns."""
+        self.state_mean, self.state_std = buffer.state_stats()
+        used = buffer.occupied()
+        X = self._features(buffer.obs, buffer.actions) * used[..., None]
+        Y = (buffer.next_obs - buffer.obs if self.target == "delta" else buffer.next_obs).double() * used[..., None]
+        p = X.shape[-1]
+        penalty = torch.zeros(p, dtype=torch.float64, device=X.device)
+        penalty[: self.obs_dim] = 1.0
+        n = used.sum(1).double().clamp(min=1)
+        gram = X.transpose(1, 2) @ X + (self.ridge * n)[:, None, None] * torch.diag(penalty)
+        # A run with too few transitions for its features keeps a tiny floor on the diagonal: solvable.
+        gram = gram + 1e-12 * torch.eye(p, dtype=torch.float64, device=X.device)
+        self.weights = torch.linalg.solve(gram, X.transpose(1, 2) @ Y)
+        self.updates += 1
+        resid = ((X @ self.weights - Y) ** 2).sum((1, 2)) / (n * self.obs_dim)
+        return resid.sum()
 
 
 class RewardModel:

@@ -13,10 +13,22 @@ import torch
 from .agent import MeanActorCritic, TargetFn
 from .buffers import Windows
 from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel
-from .rollout import Rollout, sample_multi_step, sample_one_step
+from .rollout import RewardFn, Rollout, TerminalFn, policy_rollout, sample_multi_step, sample_one_step
 
 CRITICS: tuple[str, ...] = ("model_free", "model_free_nstep", "one_step", "multi_step")
 MODEL_CRITICS: tuple[str, ...] = ("one_step", "multi_step")  # the critics that plan with a learned model
+# Beyond the paper: Algorithm 1 with the one-step model trained through its rollouts; with each learned
+# transition model given the simulator's reward and termination; and with the simulator itself.
+BEYOND_CRITICS: tuple[str, ...] = ("unrolled", "one_step_true_rt", "multi_step_true_rt", "oracle")
+ALL_CRITICS: tuple[str, ...] = CRITICS + BEYOND_CRITICS
+LEARNED_TRANSITION: dict[str, str] = {  # critic -> the transition model it learns
+    "one_step": "one_step",
+    "multi_step": "multi_step",
+    "unrolled": "unrolled",
+    "one_step_true_rt": "one_step",
+    "multi_step_true_rt": "multi_step",
+}
+TRUE_RT_CRITICS: tuple[str, ...] = ("one_step_true_rt", "multi_step_true_rt", "oracle")  # the simulator's r, done
 BOOTSTRAPS: tuple[str, ...] = ("gamma_n", "paper")  # paperlib's default first
 PLAN_STREAM = "plan"  # every model-based target draws its rollout actions from this stream
 
@@ -127,16 +139,25 @@ def algorithm1_target(
 def model_sampler(
     transition: OneStepModel | MultiStepModel,
     agent: MeanActorCritic,
-    reward: RewardModel,
-    termination: TerminationModel,
+    reward: RewardFn,
+    terminal: TerminalFn,
 ) -> Sampler:
-    """Policy-conditional rollouts of a learned model under the agent's policy, with R̂ and P̂(terminal)."""
+    """Policy-conditional rollouts of a learned model under the agent's policy, with R̂ and P̂(terminal)
+    (a learned model's ``predict``, or the simulator's own)."""
     sample = sample_multi_step if isinstance(transition, MultiStepModel) else sample_one_step
 
     def sampler(s0: torch.Tensor, a0: torch.Tensor, n: int, key: tuple) -> Rollout:
-        return sample(
-            transition, agent.probs, s0, a0, n, agent.streams, key, reward=reward.predict, terminal=termination.predict
-        )
+        return sample(transition, agent.probs, s0, a0, n, agent.streams, key, reward=reward, terminal=terminal)
+
+    return sampler
+
+
+def simulator_sampler(true, agent: MeanActorCritic) -> Sampler:
+    """Rollouts of the simulator itself (``dynamics.true_dynamics``) from each s₀ under the agent's policy."""
+
+    def sampler(s0: torch.Tensor, a0: torch.Tensor, n: int, key: tuple) -> Rollout:
+        step = lambda i, s, a: true.step(s[i], a[i])  # noqa: E731
+        return policy_rollout(step, agent.probs, s0, a0, n, agent.streams, key, true.reward, true.terminal)
 
     return sampler
 
@@ -150,14 +171,28 @@ def critic_target(
     transition: OneStepModel | MultiStepModel | None = None,
     reward: RewardModel | None = None,
     termination: TerminationModel | None = None,
+    true=None,
 ) -> TargetFn:
-    """The critic's target G by name (one of ``CRITICS``); the model-based ones need their three models."""
+    """The critic's target G by name (one of ``ALL_CRITICS``): the model-based ones need their three
+    models, or for the simulator's reward and termination (``TRUE_RT_CRITICS``) ``true``."""
     if critic == "model_free":
         return agent.td_target
     if critic == "model_free_nstep":
         return n_step_target(agent, n)
-    if critic in MODEL_CRITICS:
-        if transition is None or reward is None or termination is None:
+    if critic in TRUE_RT_CRITICS and true is None:
+        raise ValueError(f"critic {critic!r} needs the simulator's dynamics ('true')")
+    if critic == "oracle":
+        return algorithm1_target(agent, simulator_sampler(true, agent), n, rollouts, bootstrap)
+    if critic in LEARNED_TRANSITION:
+        if critic in TRUE_RT_CRITICS:
+            reward_fn, terminal_fn = true.reward, true.terminal
+        elif reward is None or termination is None:
             raise ValueError(f"critic {critic!r} needs a transition, a reward and a termination model")
-        return algorithm1_target(agent, model_sampler(transition, agent, reward, termination), n, rollouts, bootstrap)
-    raise ValueError(f"parameter 'critic' = {critic!r} is not allowed: expected one of {list(CRITICS)}")
+        else:
+            reward_fn, terminal_fn = reward.predict, termination.predict
+        if transition is None:
+            raise ValueError(f"critic {critic!r} needs a transition model")
+        return algorithm1_target(
+            agent, model_sampler(transition, agent, reward_fn, terminal_fn), n, rollouts, bootstrap
+        )
+    raise ValueError(f"parameter 'critic' = {critic!r} is not allowed: expected one of {list(ALL_CRITICS)}")

@@ -34,6 +34,7 @@ from ..config import (
 )
 from ..util.results import check_rows, ordered
 from ..util.rng import run_seeds
+from .dynamics import true_dynamics
 from .envs import Episodes, check_env_id, time_sum
 from .experiments import (
     CONTROL_THREADS,
@@ -44,9 +45,11 @@ from .experiments import (
     domain_presets,
     transition_kwargs,
 )
-from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel
-from .planning import BOOTSTRAPS, CRITICS, MODEL_CRITICS, critic_target
+from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel, UnrolledModel
+from .planning import ALL_CRITICS, BOOTSTRAPS, CRITICS, LEARNED_TRANSITION, TRUE_RT_CRITICS, critic_target
 from .rollout import prediction_errors
+
+PLANNING_CRITICS = (*LEARNED_TRANSITION, "oracle")  # the critics that roll a model out (Algorithm 1)
 
 # The robustness protocol's critic step size per (critic, n) ("learner" in ``paperlib.control.tuning``): each
 # learner's own best return AUC on tuning seeds at the quick preset's budget, committed as
@@ -141,7 +144,7 @@ class PlanningConfig:
     def __post_init__(self) -> None:
         check_env_id(self.env_id)
         check_population_device(self.device)
-        Param("critic", "str", "", CRITICS).check(self.critic)
+        Param("critic", "str", "", ALL_CRITICS).check(self.critic)
         Param("bootstrap", "str", "", BOOTSTRAPS).check(self.bootstrap)
         Param("step_sizes", "str", "", STEP_SIZES).check(self.step_sizes)
         for name in ("runs", "episodes", "rollouts"):
@@ -203,16 +206,20 @@ class PlanningExperiment(PopulationExperiment):
         self.horizon = cfg.slot_horizons()
         self._own_horizon = (self.horizon[:, None] - 1).to(self.device)  # sent once: measure reads by it
         d, A = self.envs.obs_dim, self.envs.n_actions
-        if cfg.critic in MODEL_CRITICS:
+        kind = LEARNED_TRANSITION.get(cfg.critic)
+        if kind is not None:
             common = transition_kwargs(hp, self.envs)
-            transition = (
-                MultiStepModel(self.streams, d, A, max(cfg.horizons), name="transition", **common)
-                if cfg.critic == "multi_step"
-                else OneStepModel(self.streams, d, A, name="transition", **common)
-            )
+            build = {
+                "multi_step": lambda: MultiStepModel(
+                    self.streams, d, A, max(cfg.horizons), name="transition", **common
+                ),
+                "one_step": lambda: OneStepModel(self.streams, d, A, name="transition", **common),
+                "unrolled": lambda: UnrolledModel(self.streams, d, A, max(cfg.horizons), name="transition", **common),
+            }
+            self.models = {"transition": build[kind]()}
+        if kind is not None and cfg.critic not in TRUE_RT_CRITICS:
             th = cfg.termination
-            self.models = {
-                "transition": transition,
+            self.models |= {
                 "reward": RewardModel(
                     self.streams,
                     d,
@@ -227,7 +234,8 @@ class PlanningExperiment(PopulationExperiment):
                 ),
             }
         n = self.horizon if cfg.critic != "model_free" else 1
-        self.target_fn = critic_target(cfg.critic, self.agent, n, cfg.rollouts, cfg.bootstrap, **self.models)
+        true = true_dynamics(cfg.env_id) if cfg.critic in TRUE_RT_CRITICS else None
+        self.target_fn = critic_target(cfg.critic, self.agent, n, cfg.rollouts, cfg.bootstrap, **self.models, true=true)
 
     @torch.no_grad()
     def measure(self, ep: Episodes) -> dict[str, torch.Tensor]:
@@ -241,8 +249,8 @@ class PlanningExperiment(PopulationExperiment):
             "value_mean": time_sum(q, mask) / T,
             "return_mean": time_sum(discounted_returns(ep, self.agent.gamma), mask) / T,
         }
-        if not self.models:
-            return out
+        if "reward" not in self.models:
+            return out | self._transition_error(ep)
         nxt = ep.obs[:, 1:]
         r_hat = self.models["reward"].predict(states, ep.actions, nxt)
         out["reward_mse"] = time_sum((r_hat - ep.rewards) ** 2, mask) / T
@@ -251,9 +259,14 @@ class PlanningExperiment(PopulationExperiment):
         out["termination_brier"] = time_sum((p - y.float()) ** 2, mask) / T
         out["termination_p_mean"] = time_sum(p, mask) / T
         out["termination_auroc"] = episode_auroc(p, y, mask)
+        return out | self._transition_error(ep)
+
+    def _transition_error(self, ep: Episodes) -> dict[str, torch.Tensor]:
+        """The transition model's held-out error at each run's own n (none without a learned one)."""
+        if "transition" not in self.models:
+            return {}
         mse = prediction_errors(self.models["transition"], ep, max(self.cfg.horizons)).mse
-        out["transition_mse"] = mse.gather(1, self._own_horizon)[:, 0]  # at each run's own n
-        return out
+        return {"transition_mse": mse.gather(1, self._own_horizon)[:, 0]}
 
 
 def discounted_returns(ep: Episodes, gamma: float) -> torch.Tensor:
@@ -349,17 +362,21 @@ def run_planning(
     )
 
 
+PER_HORIZON = ("multi_step", "unrolled", "multi_step_true_rt")  # critics whose model depends on n
+
+
 def populations(critics: Sequence[str], horizons: Sequence[int]) -> list[tuple[str, tuple[int, ...]]]:
     """The populations of a sweep as (critic, horizons): model_free once (no horizon); model_free_nstep
     and one_step each one population over all horizons (their networks do not depend on n); the
-    multi-step model one population per horizon (it has n networks)."""
+    multi-step model one population per horizon (it has n networks), and so the unrolled model (its loss
+    unrolls n steps)."""
     out: list[tuple[str, tuple[int, ...]]] = []
-    for critic in CRITICS:  # the canonical order, whatever order they were asked in
+    for critic in ALL_CRITICS:  # the canonical order, whatever order they were asked in
         if critic not in critics:
             continue
         if critic == "model_free":
             out.append((critic, (0,)))
-        elif critic == "multi_step":
+        elif critic in PER_HORIZON:
             out += [(critic, (n,)) for n in horizons]
         else:
             out.append((critic, tuple(horizons)))
@@ -420,7 +437,7 @@ def run_robustness(primary: PlanningResult, progress: bool = True, **config: Any
 
 def planning_order(table: pd.DataFrame) -> pd.DataFrame:
     """Rows of a returns or diagnostics table by critic (in CRITICS order), horizon, episode, run."""
-    return ordered(table, ["critic", "horizon", "episode", "run"], {"critic": CRITICS}) if len(table) else table
+    return ordered(table, ["critic", "horizon", "episode", "run"], {"critic": ALL_CRITICS}) if len(table) else table
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -460,7 +477,7 @@ def _planning_blocks(p: PlanningParams, runs_per_task: int) -> list[Block]:
     blocks = []
     for critic, horizons in populations(p.critics, p.horizons):
         learner = {"critics": [critic], "horizons": list(horizons) if critic != "model_free" else list(p.horizons)}
-        cost = sum(1 + n if critic in MODEL_CRITICS else 1 for n in horizons)  # rollouts grow with n
+        cost = sum(1 + n if critic in PLANNING_CRITICS else 1 for n in horizons)  # rollouts grow with n
         name = critic if critic == "model_free" else f"{critic}-n{'_'.join(map(str, horizons))}"
         for first, count in run_blocks(p.runs, runs_per_task):
             # A block runs the primary protocol only; the robustness learners run in the merge, over all runs.

@@ -37,7 +37,7 @@ def prediction_errors(model: OneStepModel | MultiStepModel, ep: Episodes, horizo
     dev = ep.obs.device
     start = ep.obs[:, :T]  # (R, T, d)
     acts = action_windows(ep.actions, ep.lengths[:, None] - torch.arange(T, device=dev), horizon)  # (R, T, H)
-    if isinstance(model, OneStepModel):
+    if hasattr(model, "rollout"):  # a one-step model (learned, unrolled or linear) composed
         pred = model.rollout(start, acts)  # (R, H, T, d), its own output fed back
     else:
         pred = model.predict(start, acts)  # (R, H, T, d), each T̂ʰ from s_t

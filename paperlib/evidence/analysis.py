@@ -11,8 +11,12 @@ from .stats import CURVE_RESAMPLES, bootstrap_ci, interval_table, iqm, performan
 
 def area_under_curve(errors: pd.DataFrame) -> pd.DataFrame:
     """The paper's "area under the curve": per run, the mean over episodes of each horizon's error."""
-    keys = ["env_id", "model", "horizon", "run"]
-    return errors.groupby(keys, as_index=False)["mse"].mean().rename(columns={"mse": "auc"})
+    return errors.groupby(_model_keys(errors) + ["run"], as_index=False)["mse"].mean().rename(columns={"mse": "auc"})
+
+
+def _model_keys(errors: pd.DataFrame) -> list[str]:
+    """What names one model's error curve: env_id, the observation setting where recorded (05), model, horizon."""
+    return ["env_id", *(["observe"] if "observe" in errors else []), "model", "horizon"]
 
 
 def second_half(errors: pd.DataFrame) -> pd.DataFrame:
@@ -33,7 +37,17 @@ def accuracy_auc_runs(errors: pd.DataFrame) -> pd.DataFrame:
 
 def auc_summary(errors: pd.DataFrame) -> pd.DataFrame:
     """AUC per (env, model, horizon): mean over runs with a 95% bootstrap interval."""
-    return interval_table(area_under_curve(errors), ["env_id", "model", "horizon"], "auc", resamples=CURVE_RESAMPLES)
+    return interval_table(area_under_curve(errors), _model_keys(errors), "auc", resamples=CURVE_RESAMPLES)
+
+
+def long_horizon_auc(auc_runs: pd.DataFrame, scope: str = SCOPES[0]) -> pd.DataFrame:
+    """Per (env, observation setting, model): each run's mean AUC over h > H/2, mean over runs with a 95%
+    bootstrap interval (05's table of every model under both settings)."""
+    a = auc_runs[auc_runs["scope"] == scope]
+    H = int(a["horizon"].max())
+    keys = [k for k in _model_keys(a) if k != "horizon"]
+    per_run = a[a["horizon"].isin(long_horizons(H))].groupby(keys + ["run"], as_index=False)["auc"].mean()
+    return interval_table(per_run, keys, "auc", resamples=CURVE_RESAMPLES)
 
 
 def paired_difference(auc_runs: pd.DataFrame, scope: str = SCOPES[0]) -> pd.DataFrame:

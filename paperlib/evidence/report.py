@@ -22,6 +22,7 @@ SUMMARIES: dict[str, dict[str, str]] = {
     # auc_runs_per_learner: the robustness protocol's learners (each its own tuned step size)
     "02_planning": {"auc_runs": "auc_runs.csv", "auc_runs_per_learner": "auc_runs_per_learner.csv"},
     "03_breakout": {"episode_errors": "episode_errors.csv"},
+    "05_beyond": {"auc_runs": "auc_runs.csv", "planning_auc_runs": "planning_auc_runs.csv"},
 }
 # (notebook, our figure, the paper's figure it corresponds to). The paper's source holds no images.
 FIGURES: tuple[tuple[str, str, str], ...] = (
@@ -43,6 +44,9 @@ FIGURES: tuple[tuple[str, str, str], ...] = (
         "breakout_objects.png",
         "(Fig. 6 as numbers, not in the paper) where the predictions put the paddle and the ball",
     ),
+    ("05_beyond", "accuracy.png", "(beyond the paper) every model's error against horizon, full and positions"),
+    ("05_beyond", "long_horizon.png", "(beyond the paper) every model's long-horizon error under both settings"),
+    ("05_beyond", "auc.png", "(beyond the paper) return AUC against horizon, with the oracle's ceiling"),
 )
 TUNING_FIGURES = {"step_sizes.png"}  # drawn from the tuning sweeps: their sizes are in the panels, not the run's
 VERSIONS = ("torch", "numpy", "scipy", "pandas", "gymnasium", "ale-py", "papermill", "matplotlib")
@@ -54,6 +58,8 @@ KEYS: dict[tuple[str, str], list[str]] = {
     ("02_planning", "auc_runs"): ["env_id", "critic", "horizon", "run"],
     ("02_planning", "auc_runs_per_learner"): ["env_id", "critic", "horizon", "run"],
     ("03_breakout", "episode_errors"): ["seed", "episode", "model", "horizon"],
+    ("05_beyond", "auc_runs"): ["env_id", "observe", "scope", "model", "horizon", "run"],
+    ("05_beyond", "planning_auc_runs"): ["env_id", "critic", "horizon", "run"],
 }
 
 
@@ -134,6 +140,12 @@ HEADLINE_CLAIMS: dict[str, tuple[str, ...]] = {
         "planning.inverted_u",
     ),
     "03_breakout": ("breakout.one_step_degrades", "breakout.multi_step_lower", "breakout.paddle_multi_closer"),
+    "05_beyond": (
+        "beyond.unrolled_beats_one_step",
+        "beyond.multi_beats_unrolled",
+        "beyond.positions_widen_gap",
+        "beyond.oracle_beats_td0",
+    ),
 }
 _DOMAIN = {"CartPole-v1": "Cart Pole", "Acrobot-v1": "Acrobot", "LunarLander-v3": "Lunar Lander"}
 
@@ -176,7 +188,10 @@ def headlines(table: pd.DataFrame) -> dict[str, str]:
 
 def headline_markdown(table: pd.DataFrame, preset: str) -> str:
     """The headlines as a markdown list, one line per notebook."""
-    return "\n".join(f"- **{nb}** ({preset} preset): {text}" for nb, text in headlines(table).items())
+    marks = {
+        nb: "" if nb in claims.PAPER_NOTEBOOKS else ", beyond the paper: not its claims" for nb in claims.NOTEBOOKS
+    }
+    return "\n".join(f"- **{nb}** ({preset} preset{marks[nb]}): {text}" for nb, text in headlines(table).items())
 
 
 def figure_sizes(path: Path, preset: str) -> str:
@@ -188,7 +203,11 @@ def figure_sizes(path: Path, preset: str) -> str:
             break
     else:
         return ""
-    if "max_horizon" in params and "runs" in params:  # 01_accuracy
+    if "observations" in params:  # 05_beyond
+        hs = ", ".join(map(str, params["horizons"]))
+        ours = f"{params['runs']} runs, {params['episodes']} episodes, h = 1..{params['max_horizon']}, n = {hs}"
+        paper = "not in the paper"
+    elif "max_horizon" in params and "runs" in params:  # 01_accuracy
         ours = f"{params['runs']} runs, {params['episodes']} episodes, h = 1..{params['max_horizon']}"
         paper = "the paper: 50 runs; episodes and horizons not stated"
     elif "horizons" in params:  # 02_planning
@@ -282,6 +301,8 @@ def markdown(
 ) -> str:
     """REPORT.md: headlines, the claims table, the robustness protocol, the rule changes, our figures beside
     the paper's captions, timings, versions."""
+    beyond = table[~table["notebook"].isin(claims.PAPER_NOTEBOOKS)]
+    table = table[table["notebook"].isin(claims.PAPER_NOTEBOOKS)]
     counts = table["verdict"].value_counts()
     parts = [
         f"# Reproduction report, preset `{preset}`",
@@ -289,11 +310,23 @@ def markdown(
         "Written by `notebooks/04_report.ipynb` from the summaries the other notebooks wrote; "
         "every claim's statistic and rule are in `paperlib/evidence/claims.py`.",
         "## Headlines",
-        headline_markdown(table, preset),
+        headline_markdown(pd.concat([table, beyond]), preset),
         "Verdicts: " + ", ".join(f"{v} {counts.get(v, 0)}" for v in claims.VERDICTS) + ". " + RULE_TEXT,
         "## Claims",
         _md_table(verdict_table(table)),
     ]
+    if len(beyond):
+        counts = beyond["verdict"].value_counts()
+        parts += [
+            "## Beyond the paper (not its claims)",
+            "Questions the paper's readers ask next, measured by `notebooks/05_beyond.ipynb` in the same engine and "
+            "under the same rules, each stated before its data was computed: is it the model or the training loss "
+            "(a one-step model trained through its rollouts), what a perfect model would gain (the simulator as "
+            "Algorithm 1's model), and whether partial observability changes the answer. Verdicts: "
+            + ", ".join(f"{v} {counts.get(v, 0)}" for v in claims.VERDICTS)
+            + ".",
+            _md_table(verdict_table(beyond)),
+        ]
     side = protocols_side_by_side(table, robust if robust is not None else pd.DataFrame())
     if not side.empty:
         parts += [

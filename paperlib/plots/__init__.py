@@ -10,8 +10,13 @@ def style() -> None:
     sns.set_theme(context="notebook", style="whitegrid", palette="colorblind")
 
 
-MODEL_COLOURS = {"one_step": "#d55e00", "multi_step": "#0072b2"}
-MODEL_LABELS = {"one_step": "one-step model", "multi_step": "multi-step model"}
+MODEL_COLOURS = {"one_step": "#d55e00", "multi_step": "#0072b2", "unrolled": "#cc79a7", "linear": "#009e73"}
+MODEL_LABELS = {
+    "one_step": "one-step model",
+    "multi_step": "multi-step model",
+    "unrolled": "unrolled one-step (multi-step loss)",
+    "linear": "linear one-step (least squares)",
+}
 
 # Okabe-Ito, without its yellow (too faint on white): lines told apart by colour, e.g. horizons or kappas.
 PALETTE = ("#0072b2", "#d55e00", "#009e73", "#cc79a7", "#56b4e9", "#e69f00", "#000000")

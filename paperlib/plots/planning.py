@@ -14,12 +14,21 @@ CRITIC_COLOURS = {
     "model_free_nstep": "#009e73",
     "one_step": "#d55e00",
     "multi_step": "#0072b2",
+    # beyond the paper (05_beyond)
+    "unrolled": "#cc79a7",
+    "one_step_true_rt": "#e69f00",
+    "multi_step_true_rt": "#56b4e9",
+    "oracle": "#7f7f7f",
 }
 CRITIC_LABELS = {
     "model_free": "model-free TD(0)",
     "model_free_nstep": "model-free n-step",
     "one_step": "one-step model",
     "multi_step": "multi-step model",
+    "unrolled": "unrolled one-step model",
+    "one_step_true_rt": "one-step model, true r and done",
+    "multi_step_true_rt": "multi-step model, true r and done",
+    "oracle": "oracle (the simulator)",
 }
 
 

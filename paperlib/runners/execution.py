@@ -18,6 +18,7 @@ NOTEBOOK_MODULES: tuple[str, ...] = (
     "paperlib.control.planning_experiment",
     "paperlib.breakout.experiment",
     "paperlib.evidence.report",
+    "paperlib.control.beyond",
 )
 
 
