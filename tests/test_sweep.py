@@ -170,3 +170,46 @@ def test_a_task_whose_worker_is_lost_runs_again(dask_client, tmp_path):
     killer.join()
     assert killed and result.ok and result.done == [task.name]
     assert (task_dir(tmp_path, task.name) / "accuracy.csv").exists()
+
+
+def test_a_changed_engine_source_makes_finished_tasks_stale_and_a_plot_does_not(tmp_path, capsys):
+    """Each task records its code version; a merge and the CLI refuse tasks of another one, naming them."""
+    import shutil
+    from dataclasses import asdict
+
+    from paperlib.config import repo_root
+    from paperlib.util.results import write_json
+
+    code = tmp_path / "code"  # a copy of the package to change
+    shutil.copytree(repo_root() / "paperlib", code / "paperlib", ignore=shutil.ignore_patterns("__pycache__"))
+    base = tmp_path / "outputs" / "smoke"
+    tasks = build_tasks("smoke", ["01_accuracy"], ["CartPole-v1"], runs_per_task=1)
+    blocks = [t for t in tasks if t.kind == "block"]
+    for t in blocks:  # finished blocks, as execute_task records them, by the copy's code
+        task_dir(base, t.name).mkdir(parents=True)
+        write_json(
+            task_dir(base, t.name) / "task.json",
+            {"task": asdict(t), "seconds": 1.0, "engine": sweep.engine_version(t.notebook, code)},
+        )
+    assert sweep.stale_tasks(tasks, base, code) == []
+    with open(code / "paperlib" / "plots" / "accuracy.py", "a") as f:
+        f.write("\n# a change to a figure\n")
+    assert sweep.stale_tasks(tasks, base, code) == []
+    with open(code / "paperlib" / "control" / "nets.py", "a") as f:  # an engine source
+        f.write("\n# a change\n")
+    assert sweep.stale_tasks(tasks, base, code) == [t.name for t in blocks]
+    assert sweep.stale_tasks(tasks, base) == []  # they were computed by the checkout's code
+    for t in blocks:  # now as if computed by the changed copy: another version than the checkout's
+        record = {"task": asdict(t), "seconds": 1.0, "engine": sweep.engine_version(t.notebook, code)}
+        write_json(task_dir(base, t.name) / "task.json", record)
+    assert sweep.stale_tasks(tasks, base) == [t.name for t in blocks]
+    merge = next(t for t in tasks if t.kind == "merge")
+    spec = sweep.specs_by_name(["01_accuracy"])[0]
+    with pytest.raises(sweep.StaleTasks, match=blocks[0].name):
+        sweep.merge_tables(spec, merge, base)
+    assert not (base / "01_accuracy" / "CartPole-v1" / "accuracy.csv").exists()
+    args = ["sweep", "--preset", "smoke", "--only", "01_accuracy", "--env-ids", "CartPole-v1"]
+    assert main([*args, "--runs-per-task", "1", "--output-dir", str(tmp_path / "outputs"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"{len(blocks)} finished tasks were computed by another version" in err and blocks[0].name in err
+    assert set(sweep.task_table(tasks, base)["status"]) == {"stale", "to do"}

@@ -169,6 +169,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(sweep.dry_run_text(tasks, base, workers))
         return 0
+    stale = sweep.stale_tasks(tasks, base)
+    if stale:  # before a cluster starts
+        print(f"paperlib: {sweep.StaleTasks(stale, base)}", file=sys.stderr)
+        return 2
     client, cluster = sweep.connect(args.scheduler, workers)
     where = f"the scheduler at {args.scheduler}" if args.scheduler else f"a local cluster of {workers} workers"
     print(f"paperlib: {len(tasks)} tasks on {where}; log: {sweep.sweep_dir(base) / 'sweep.log'}", flush=True)

@@ -56,13 +56,16 @@ def engine_modules(notebook: Path, root: Path | None = None) -> list[Path]:
     return sorted(seen)
 
 
-def source_stamp(notebook: Path, root: Path | None = None) -> str:
+def source_stamp(notebook: Path, root: Path | None = None, figures: bool = True) -> str:
     """A hash of the engine a notebook runs (``engine_modules``): a change to any of them can change
-    its outputs, a change to any other module cannot."""
+    its outputs, a change to any other module cannot. ``figures=False`` leaves out ``plots/``, which
+    draws the numbers and never computes one (a sweep task's code version)."""
     package = (root or repo_root()) / "paperlib"
     h = hashlib.sha256()
     for path in engine_modules(notebook, root):
-        h.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+        name = path.relative_to(package).as_posix()
+        if figures or not name.startswith("plots/"):
+            h.update(name.encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()[:16]
 
 

@@ -132,6 +132,56 @@ def is_done(base: Path, task: Task) -> bool:
     return (task_dir(base, task.name) / "task.json").exists()
 
 
+# The packages whose versions can change a task's numbers, recorded with its engine sources.
+ENGINE_PACKAGES = ("torch", "numpy", "scipy", "pandas", "gymnasium", "box2d", "ale-py")
+
+
+def engine_version(notebook: str, root: Path | None = None) -> dict[str, Any]:
+    """The code version of a task's numbers: a hash of the engine modules its notebook runs, figures
+    (``plots/``) excluded (``publish.source_stamp``), and the versions of ``ENGINE_PACKAGES``."""
+    import importlib.metadata
+
+    from .publish import source_stamp
+
+    packages = {}
+    for name in ENGINE_PACKAGES:
+        try:
+            packages[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            packages[name] = "not installed"
+    path = specs_by_name([notebook])[0].path
+    return {"sources": source_stamp(path, root, figures=False), "packages": packages}
+
+
+def stale_tasks(tasks: Sequence[Task], base: Path, root: Path | None = None) -> list[str]:
+    """The finished tasks whose recorded code version (``engine_version``) is not today's, by name: a
+    task recorded before versions were recorded is stale too."""
+    current: dict[str, dict[str, Any]] = {}
+    out = []
+    for t in tasks:
+        if not is_done(base, t):
+            continue
+        if t.notebook not in current:
+            current[t.notebook] = engine_version(t.notebook, root)
+        recorded = json.loads((task_dir(base, t.name) / "task.json").read_text()).get("engine")
+        if recorded != current[t.notebook]:
+            out.append(t.name)
+    return out
+
+
+class StaleTasks(RuntimeError):
+    """Finished tasks of another code version: their numbers cannot be combined with today's."""
+
+    def __init__(self, names: Sequence[str], base: Path):
+        self.names = list(names)
+        shown = ", ".join(self.names[:5]) + (f" and {len(self.names) - 5} more" if len(self.names) > 5 else "")
+        super().__init__(
+            f"{len(self.names)} finished tasks were computed by another version of the engine or its packages "
+            f"({shown}): restore the code they ran, or remove their folders under {sweep_dir(base) / 'tasks'} "
+            "to compute them again"
+        )
+
+
 def clear_partials(base: Path) -> int:
     """Remove what interrupted tasks left (``tasks/.<name>.<id>.partial``); returns how many."""
     partials = list((sweep_dir(base) / "tasks").glob(".*.partial"))
@@ -164,6 +214,7 @@ def execute_task(task: Task, base: str) -> dict[str, Any]:
         raise TaskFailed(_failure(task, base_path, out, partial, err)) from None
     record = {
         "name": task.name,
+        "engine": engine_version(task.notebook),
         "seconds": round(time.perf_counter() - start, 2),
         "host": socket.gethostname(),
         "finished_utc": pd.Timestamp.now("UTC").isoformat(timespec="seconds"),
@@ -198,9 +249,14 @@ def _failure(task: Task, base: Path, out: Path, partial: Path, err: BaseExceptio
 def merge_tables(spec: NotebookSpec, task: Task, base: Path) -> list[Path]:
     """Concatenate the raw tables of a merge task's blocks into the job's folder, each table's rows in
     the notebook's own order (``NotebookSpec.table_order``), atomically."""
+    current = engine_version(task.notebook)
+    records = {dep: json.loads((task_dir(base, dep) / "task.json").read_text()) for dep in task.deps}
+    stale = [dep for dep, record in records.items() if record.get("engine") != current]
+    if stale:
+        raise StaleTasks(stale, base)
     parts: dict[str, list[tuple[str, Path]]] = {}
     for dep in task.deps:
-        block = json.loads((task_dir(base, dep) / "task.json").read_text())["task"]
+        block = records[dep]["task"]
         for written, merged in block["tables"].items():
             parts.setdefault(merged, []).append((written, task_dir(base, dep) / written))
     out, paths = task.output_dir(base), []
@@ -260,6 +316,7 @@ def _job_blocks(task: Task, preset: str) -> list[Task]:
 def task_table(tasks: Sequence[Task], base: Path) -> pd.DataFrame:
     """The tasks as a table: name, notebook, job, kind, the block's runs, status, estimated seconds."""
     est = estimate_seconds(tasks, base)
+    stale = set(stale_tasks(tasks, base))
     rows = []
     for t in tasks:
         p = t.parameters
@@ -273,7 +330,7 @@ def task_table(tasks: Sequence[Task], base: Path) -> pd.DataFrame:
                 "runs": p.get("runs", ""),
                 "parameters": " ".join(f"{k}={_short(v)}" for k, v in sorted(p.items())),
                 "deps": len(t.deps),
-                "status": "done" if is_done(base, t) else "to do",
+                "status": ("stale" if t.name in stale else "done") if is_done(base, t) else "to do",
                 "est_s": round(est[t.name], 1),
             }
         )
@@ -369,6 +426,9 @@ def run_sweep(
     by_name = {t.name: t for t in tasks}
     est = estimate_seconds(tasks, base).fillna(0.0)
     cleared = clear_partials(base)
+    stale = stale_tasks(tasks, base)
+    if stale:  # before any work: a sweep never mixes code versions
+        raise StaleTasks(stale, base)
     done = {t.name for t in tasks if is_done(base, t)}
     failed: dict[str, str] = {}
     skipped: dict[str, str] = {}
