@@ -42,9 +42,10 @@ from .planning_experiment import (
 PARTS = ("accuracy", "planning")  # what a run of 05 computes (a sweep block computes one)
 
 # The quick preset is sized to fit beside 01 and 02 in `make reproduce`: 6-8 minutes per domain on one
-# core of the 2-core machine (outputs/quick/timings.csv). Measured before it was run (base seed 3, R = 5, H = 10): the accuracy part,
-# both settings, 150 s on Cart Pole (30 episodes), 82 s on Acrobot (15), 147 s on Lunar Lander (30); the
-# planning part on Cart Pole 200 s. The paper preset gives every domain 01's and 02's episodes.
+# core of the 2-core machine (outputs/quick/timings.csv). Measured before it was run (base seed 3, R = 5,
+# H = 10): the accuracy part, both settings, 150 s on Cart Pole (30 episodes), 82 s on Acrobot (15),
+# 147 s on Lunar Lander (30); the planning part on Cart Pole 200 s. The paper preset gives every domain
+# 01's and 02's episodes.
 BEYOND_EPISODES = {
     "quick": {"CartPole-v1": 30, "Acrobot-v1": 15, "LunarLander-v3": 30},
     "paper": DOMAIN_EPISODES["paper"],
