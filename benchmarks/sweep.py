@@ -4,12 +4,12 @@ Not a test: it prints what it measured in this one run. Usage: python benchmarks
 (make benchmark). The grid is the smoke preset's Cart Pole jobs of 01 and 02 in blocks of one run
 (20 tasks); the last line reads "sweep speed-up, 2 workers vs 1: <x>x".
 
-``--paper-costs E`` instead runs one block task (10 runs) of each kind of the paper preset for its
-first E episodes, one at a time on one core, and prints the episode loop's seconds per episode (as
-the notebook records it), the rest of the task (kernel start, imports, figures) and the task's cost
-extrapolated to the preset's episodes. Early episodes are the short ones, so the extrapolation is
-a lower bound: the models' minibatches per episode are fixed, but measuring and acting grow with
-an episode's length.
+``--paper-costs E [--runs R ...] [--env-ids ...]`` instead runs one block task (of R runs, default
+10) of each kind of the paper preset for its first E episodes, one at a time on one core, and prints
+the episode loop's seconds per episode and per run-episode (as the notebook records it), the rest of
+the task (kernel start, imports, figures) and the task's cost extrapolated to the preset's episodes.
+Early episodes are the short ones, so the extrapolation is a lower bound: the models' minibatches per
+episode are fixed, but measuring and acting grow with an episode's length.
 """
 
 from __future__ import annotations
@@ -59,27 +59,35 @@ def paper_task(tasks: list[Task], env_id: str, critic: str | None, n: int | None
     raise LookupError((env_id, critic, n))
 
 
-def paper_costs(episodes: int) -> None:
+def paper_costs(episodes: int, runs: list[int], env_ids: list[str]) -> None:
     tasks = build_tasks("paper", ["01_accuracy", "02_planning"])
     # 01; then 02's populations: TD(0), the n-step and one-step critics over all horizons at once, the
     # multi-step model at a middle and at the largest n
     kinds = [(None, None), ("model_free", None), ("model_free_nstep", None), ("one_step", None)]
     kinds += [("multi_step", 3), ("multi_step", 10)]
-    print(f"paper preset, one block task (10 runs) each, its first {episodes} episodes, one core:")
-    print(f"  {'domain':<15} {'task':<26} {'s/episode':>9} {'start':>6} {'episodes':>8} {'task, extrapolated':>18}")
-    for env_id in DOMAIN_EPISODES["paper"]:
+    print(f"paper preset, one block task of each kind and size, its first {episodes} episodes, one core:")
+    print(
+        f"  {'domain':<15} {'task':<26} {'runs':>4} {'s/episode':>9} {'s/run-ep':>8} {'start':>6} {'episodes':>8}"
+        f" {'task, extrapolated':>18}"
+    )
+    for env_id in env_ids:
         for critic, n in kinds:
             task = paper_task(tasks, env_id, critic, n)
-            short = replace(task, parameters={**task.parameters, "episodes": episodes})
-            with tempfile.TemporaryDirectory() as tmp:
-                wall = execute_task(short, tmp)["seconds"]
-                loop = experiment_seconds(Path(tmp), short)
-            per, start = loop / episodes, wall - loop  # start: the kernel, imports, figures, claims
-            full = task.parameters.get("episodes", DOMAIN_EPISODES["paper"][env_id])
-            name = "01 accuracy, H = 30" if critic is None else f"02 {critic}"
-            name += f" n={n}" if n else " n=all" if critic in ("model_free_nstep", "one_step") else ""
-            hours = (start + per * full) / 3600
-            print(f"  {env_id:<15} {name:<26} {per:>9.2f} {start:>5.0f}s {full:>8} {hours:>16.2f} h", flush=True)
+            for r in runs:
+                short = replace(task, parameters={**task.parameters, "episodes": episodes, "runs": r})
+                with tempfile.TemporaryDirectory() as tmp:
+                    wall = execute_task(short, tmp)["seconds"]
+                    loop = experiment_seconds(Path(tmp), short)
+                per, start = loop / episodes, wall - loop  # start: the kernel, imports, figures, claims
+                full = task.parameters.get("episodes", DOMAIN_EPISODES["paper"][env_id])
+                name = "01 accuracy, H = 30" if critic is None else f"02 {critic}"
+                name += f" n={n}" if n else " n=all" if critic in ("model_free_nstep", "one_step") else ""
+                hours = (start + per * full) / 3600
+                print(
+                    f"  {env_id:<15} {name:<26} {r:>4} {per:>9.2f} {per / r:>8.3f} {start:>5.0f}s {full:>8}"
+                    f" {hours:>16.2f} h",
+                    flush=True,
+                )
 
 
 def experiment_seconds(base: Path, task: Task) -> float:
@@ -87,15 +95,17 @@ def experiment_seconds(base: Path, task: Task) -> float:
     folder = base / "sweep" / "tasks" / task.name
     if task.notebook == "01_accuracy":
         return float(json.loads((folder / "accuracy.csv.meta.json").read_text())["seconds"])
-    return float(pd.read_csv(folder / "timings.csv")["seconds"].sum())
+    return float(pd.read_csv(folder / "timings.csv.xz")["seconds"].sum())
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--paper-costs", type=int, metavar="EPISODES", help="measure the paper preset's tasks")
+    parser.add_argument("--runs", type=int, nargs="+", default=[10], help="with --paper-costs: block sizes to measure")
+    parser.add_argument("--env-ids", nargs="+", default=list(DOMAIN_EPISODES["paper"]), help="with --paper-costs")
     args = parser.parse_args()
     if args.paper_costs:
-        paper_costs(args.paper_costs)
+        paper_costs(args.paper_costs, args.runs, args.env_ids)
         return
     tasks = small_grid()
     print(f"sweep of {len(tasks)} notebook-run tasks (smoke preset, Cart Pole, 01 and 02, blocks of one run)")

@@ -11,6 +11,7 @@ from dataclasses import replace
 import pandas as pd
 import pytest
 
+from paperlib.config import repo_root
 from paperlib.runners import sweep
 from paperlib.runners.cli import main
 from paperlib.runners.sweep import Task, build_tasks, run_sweep, task_dir
@@ -78,8 +79,9 @@ def test_block_split_merge_equals_one_process(notebook, smoke_sweep, accuracy_ru
     blocks = [t for t in tasks if t.notebook == notebook and t.kind == "block"]
     # 05: two settings, and TD(0), n-step, one-step, one-step-true-r-and-done, oracle, three critics at two horizons
     assert len(blocks) == {"01_accuracy": 4, "02_planning": 5, "05_beyond": 2 + 5 + 3 * 2}[notebook]
-    for t in blocks:  # each block in its own folder, with its executed notebook
-        assert (task_dir(base, t.name) / f"{notebook}.ipynb").exists()
+    for t in blocks:  # each block in its own folder, packed: its raw tables compressed, their parameters
+        packed = {f"{w}{suffix}" for w in t.tables for suffix in (sweep.PACKED, ".meta.json")}
+        assert {p.name for p in task_dir(base, t.name).iterdir()} == packed | {"task.json"}
     status = pd.read_csv(base / "sweep" / "tasks.csv")
     assert set(status["status"]) == {"done"} and status["seconds"].gt(0).all()
     assert "sweep finished" in (base / "sweep" / "sweep.log").read_text()
@@ -109,6 +111,54 @@ def test_a_sweep_killed_and_started_again_equals_an_uninterrupted_one(smoke_swee
         want = (uninterrupted / "01_accuracy" / "CartPole-v1" / name).read_bytes()
         assert (base / "01_accuracy" / "CartPole-v1" / name).read_bytes() == want, name
     assert not list((base / "sweep" / "tasks").glob(".*"))  # no interrupted attempt left behind
+
+
+def git_ignored(paths: list[str]) -> dict[str, bool]:
+    """Whether the checkout's .gitignore leaves each path (relative to the repository) out of a commit."""
+    out = subprocess.run(
+        ["git", "check-ignore", "--no-index", "--stdin", "-v", "-n"],
+        input="\n".join(paths) + "\n",
+        cwd=repo_root(),
+        capture_output=True,
+        text=True,
+    ).stdout
+    verdicts = {}
+    for line in out.splitlines():
+        source, path = line.split("\t")
+        pattern = source.split(":", 2)[2] if source.count(":") >= 2 else ""
+        verdicts[path] = bool(pattern) and not pattern.startswith("!")
+    return verdicts
+
+
+def test_a_sweep_carried_by_its_committed_files_resumes_elsewhere_and_runs_only_the_merges(
+    smoke_sweep, dask_client, tmp_path
+):
+    """The committed form of a sweep (``packed_files``, what .gitignore keeps under outputs/paper/) is
+    enough for another machine to resume it: every block is found finished, only the merges run, and
+    they write the same bytes."""
+    import shutil
+
+    base, tasks, _ = smoke_sweep
+    blocks = [t for t in tasks if t.kind == "block"]
+    packed = sweep.packed_files(base, tasks)
+    assert {p.parent.name for p in packed} == {t.name for t in blocks}
+    everything = [p for p in (base / "sweep").rglob("*") if p.is_file()]
+    verdicts = git_ignored([f"outputs/paper/{p.relative_to(base).as_posix()}" for p in everything])
+    committed = {p for p in everything if not verdicts[f"outputs/paper/{p.relative_to(base).as_posix()}"]}
+    assert committed == set(packed) | {base / "sweep" / "tasks.csv"}  # no notebook, no merge's folder, no log
+    carried = tmp_path / "smoke"  # the other machine: a clone holds only the committed files
+    for p in committed:
+        (carried / p.relative_to(base)).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(p, carried / p.relative_to(base))
+    result = run_sweep(tasks, carried, dask_client, progress=False)
+    assert result.ok and f"({len(blocks)} done before" in (carried / "sweep" / "sweep.log").read_text()
+    for notebook, names in TABLES.items():
+        for name in names:
+            want = (base / notebook / "CartPole-v1" / name).read_bytes()
+            assert (carried / notebook / "CartPole-v1" / name).read_bytes() == want, (notebook, name)
+    status = pd.read_csv(carried / "sweep" / "tasks.csv").set_index("name")
+    before = pd.read_csv(base / "sweep" / "tasks.csv").set_index("name")
+    assert status.loc[[t.name for t in blocks], "seconds"].equals(before.loc[[t.name for t in blocks], "seconds"])
 
 
 def test_a_failing_task_is_retried_reported_and_the_others_go_on(dask_client, tmp_path):
@@ -169,7 +219,7 @@ def test_a_task_whose_worker_is_lost_runs_again(dask_client, tmp_path):
     result = run_sweep([task], tmp_path, dask_client, progress=False)
     killer.join()
     assert killed and result.ok and result.done == [task.name]
-    assert (task_dir(tmp_path, task.name) / "accuracy.csv").exists()
+    assert (task_dir(tmp_path, task.name) / "accuracy.csv.xz").exists()
 
 
 def test_a_changed_engine_source_makes_finished_tasks_stale_and_a_plot_does_not(tmp_path, capsys):
@@ -177,7 +227,6 @@ def test_a_changed_engine_source_makes_finished_tasks_stale_and_a_plot_does_not(
     import shutil
     from dataclasses import asdict
 
-    from paperlib.config import repo_root
     from paperlib.util.results import write_json
 
     code = tmp_path / "code"  # a copy of the package to change
@@ -213,3 +262,27 @@ def test_a_changed_engine_source_makes_finished_tasks_stale_and_a_plot_does_not(
     err = capsys.readouterr().err
     assert f"{len(blocks)} finished tasks were computed by another version" in err and blocks[0].name in err
     assert set(sweep.task_table(tasks, base)["status"]) == {"stale", "to do"}
+
+
+PAPER = repo_root() / "outputs" / "paper"
+PAPER_TASKS = sorted((PAPER / "sweep" / "tasks").glob("[!.]*/task.json"))
+PAPER_BUDGET_MB = 150  # the committed paper preset, stated before its sweep ran (docs/sweep.md)
+
+
+@pytest.mark.skipif(not PAPER_TASKS, reason="no committed paper-preset tasks")
+def test_the_committed_paper_tasks_are_of_todays_code_and_the_presets_own_split():
+    """The code that computes the paper preset stays frozen while its sweep runs: a change to an
+    engine source (or a package version) makes the committed tasks stale, and this fails."""
+    tasks = build_tasks("paper", ["01_accuracy", "02_planning"])
+    assert {p.parent.name for p in PAPER_TASKS} <= {t.name for t in tasks if t.kind == "block"}
+    assert sweep.stale_tasks(tasks, PAPER) == [], "restore the engine the committed paper tasks ran"
+
+
+def test_the_committed_paper_preset_stays_under_its_stated_size():
+    def listed(*flags: str) -> list[str]:
+        out = subprocess.run(["git", "ls-files", *flags, "outputs/paper"], cwd=repo_root(), capture_output=True)
+        return out.stdout.decode().splitlines()
+
+    paths = {repo_root() / p for p in listed() + listed("--others", "--exclude-standard")}  # what a commit holds
+    total = sum(p.stat().st_size for p in paths if p.is_file())
+    assert total < PAPER_BUDGET_MB * 2**20, f"{total / 2**20:.1f} MB committed under outputs/paper"

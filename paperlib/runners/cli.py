@@ -320,8 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_sw.add_argument(
         "--runs-per-task",
         type=_positive,
-        default=sweep.DEFAULT_RUNS_PER_TASK,
-        help="runs in one block task (default %(default)s)",
+        default=None,
+        help=f"runs in one block task (default: {sweep.RUNS_PER_TASK} for those notebooks, "
+        f"{sweep.DEFAULT_RUNS_PER_TASK} for the others; a sweep resumes with the split it began with)",
     )
     p_sw.add_argument("--output-dir", help="root of the results (default: outputs/)")
     p_sw.add_argument(

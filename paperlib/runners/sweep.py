@@ -2,12 +2,14 @@
 
 A *block* task runs a notebook on part of a job (a block of runs of one population) into its own folder
 ``<base>/sweep/tasks/<name>/``, named from a hash of everything that defines it; the folder appears,
-by one rename, only when the run has finished. A *merge* task concatenates its blocks' raw tables
-into the job's folder (``<base>/<notebook>/<job>/``, where `paperlib reproduce` writes) and runs the
-notebook there with ``from_sweep=True``, which reads them instead of running; a *whole* task runs a
-job that is not split, into the job's folder. A merge or whole task's record (and a copy of its
-executed notebook) is its task folder. Run r of a population computes what a solo run with its seed computes
-(``rng.run_seeds``), so a merged table equals the one of a single process, value for value.
+by one rename, only when the run has finished, holding only what a merge reads (``pack_block``): the
+form committed under ``outputs/paper/``, so a sweep resumes on any machine that has it. A *merge*
+task concatenates its blocks' raw tables into the job's folder (``<base>/<notebook>/<job>/``, where
+`paperlib reproduce` writes) and runs the notebook there with ``from_sweep=True``, which reads them
+instead of running; a *whole* task runs a job that is not split, into the job's folder. A merge or
+whole task's record (and a copy of its executed notebook) is its task folder. Run r of a population
+computes what a solo run with its seed computes (``rng.run_seeds``), so a merged table equals the
+one of a single process, value for value.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import lzma
 import shutil
 import signal
 import socket
@@ -28,17 +31,26 @@ from typing import Any, Iterator, Mapping, Sequence
 import pandas as pd
 
 from ..config import CONTROL_ENV_IDS, NotebookSpec, Param, repo_root
-from ..util.results import read_meta, save_csv, write_json
+from ..util.results import meta_path, read_meta, save_csv, write_json
 from .execution import one_thread, preset_jobs, run_notebook, specs_by_name
 
 KINDS = ("block", "merge", "whole")
 DEFAULT_RUNS_PER_TASK = 10
+# Runs per block where the notebook's own measurement chose another (benchmarks/sweep.py --paper-costs 4
+# --runs 10 25 50, docs/sweep.md): a planning population's cost per run falls by a fifth from 10 runs
+# to 25 (the one-step model, Cart Pole) and little more at 50, while an accuracy population's does not
+# fall at all; 25 keeps every task short enough to finish within one sitting on the 2-core machine.
+RUNS_PER_TASK = {"02_planning": 25}
 DEFAULT_RETRIES = 2
 CONNECT_TIMEOUT_S = 5
 # Measured on the 2-core machine: a smoke-size notebook run takes 8-10 s, most of it the kernel's start
 # and imports; every task pays it. A merge task's notebook reads tables instead of running: ~20 s.
 TASK_OVERHEAD_S = 8.0
 MERGE_SECONDS = 20.0
+# A finished block keeps each raw table xz-compressed (``<table>.xz``): on the quick preset's tables
+# 2.6-11 bytes a row for accuracy, planning and returns, 25-30 for diagnostics, 5-20x less than the CSV.
+PACKED = ".xz"
+XZ_PRESET = 6
 
 
 @dataclass(frozen=True)
@@ -75,14 +87,17 @@ def build_tasks(
     preset: str,
     only: Sequence[str] | None = None,
     env_ids: Sequence[str] | None = None,
-    runs_per_task: int = DEFAULT_RUNS_PER_TASK,
+    runs_per_task: int | None = None,
     device: str | None = None,
 ) -> list[Task]:
     """The task graph of a preset: for each job of each notebook (``NotebookSpec.jobs``), its blocks
     and their merge, or the job whole; the report (04) last, after everything else of the sweep.
+    ``runs_per_task`` (None: each notebook's own, ``RUNS_PER_TASK``, else ``DEFAULT_RUNS_PER_TASK``)
+    is part of every block's name: a sweep resumes with the split it began with.
     ``device`` (None: the presets') goes to every notebook that takes one; 'cuda' is checked where
     the tasks are built (``preset_jobs``), 'auto' is resolved by each task, on its worker."""
-    Param("runs_per_task", "int", "", minimum=1).check(runs_per_task)
+    if runs_per_task is not None:
+        Param("runs_per_task", "int", "", minimum=1).check(runs_per_task)
     if env_ids:
         param = Param("--env-ids", "list[str]", "", CONTROL_ENV_IDS)
         param.check(list(env_ids))
@@ -96,7 +111,8 @@ def build_tasks(
             if spec.name == "04_report":
                 report = Task(spec.name, preset, subdir, "whole", job)
                 continue
-            final = _job_tasks(spec, preset, subdir, job, runs_per_task)
+            size = runs_per_task or RUNS_PER_TASK.get(spec.name, DEFAULT_RUNS_PER_TASK)
+            final = _job_tasks(spec, preset, subdir, job, size)
             tasks += final
             finals.append(final[-1].name)
     if report is not None:
@@ -220,7 +236,9 @@ def execute_task(task: Task, base: str) -> dict[str, Any]:
         "finished_utc": pd.Timestamp.now("UTC").isoformat(timespec="seconds"),
         "task": asdict(task),
     }
-    if task.kind != "block":
+    if task.kind == "block":
+        pack_block(task, partial)
+    else:
         shutil.copy2(out / f"{task.notebook}.ipynb", partial / f"{task.notebook}.ipynb")
     write_json(partial / "task.json", record)
     final = task_dir(base_path, task.name)
@@ -231,6 +249,34 @@ def execute_task(task: Task, base: str) -> dict[str, Any]:
             raise
         shutil.rmtree(partial, ignore_errors=True)
     return record
+
+
+def pack_block(task: Task, folder: Path) -> list[Path]:
+    """Reduce a block's folder to what a merge reads: each raw table of ``task.tables`` compressed
+    (``<table>.xz``, the same bytes for the same table on any machine: xz records no time or name) and
+    its parameters (``<table>.meta.json``). Its executed notebook, figures and summaries of a part of
+    the runs go: the merge computes them over all runs."""
+    keep = []
+    for written in task.tables:
+        raw = folder / written
+        packed = raw.with_name(raw.name + PACKED)
+        packed.write_bytes(lzma.compress(raw.read_bytes(), preset=XZ_PRESET))
+        keep += [packed, meta_path(raw)]
+    for path in folder.iterdir():
+        if path not in keep:
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+    return keep
+
+
+def packed_files(base: Path, tasks: Sequence[Task]) -> list[Path]:
+    """The files of the finished blocks among ``tasks``: what carries a sweep to another machine (the
+    rules of .gitignore commit exactly these under outputs/paper/). Merges and whole tasks are not
+    carried: they are cheap, and a merge run again writes the same tables."""
+    out = []
+    for t in tasks:
+        if t.kind == "block" and is_done(base, t):
+            out += sorted(task_dir(base, t.name).iterdir())
+    return out
 
 
 def _failure(task: Task, base: Path, out: Path, partial: Path, err: BaseException) -> str:
@@ -262,7 +308,7 @@ def merge_tables(spec: NotebookSpec, task: Task, base: Path) -> list[Path]:
     out, paths = task.output_dir(base), []
     for merged, files in parts.items():
         # pandas >= 3 reads back exactly the floats to_csv wrote, so the merge changes no value
-        table = pd.concat([pd.read_csv(path) for _, path in files], ignore_index=True)
+        table = pd.concat([pd.read_csv(f"{path}{PACKED}") for _, path in files], ignore_index=True)
         order = spec.table_order.get(files[0][0])
         seconds = sum(float(read_meta(path).get("seconds", 0.0)) for _, path in files)
         extra = {"seconds": seconds} if any("seconds" in read_meta(path) for _, path in files) else {}
@@ -341,14 +387,28 @@ def _short(value: Any) -> str:
     return ",".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
 
 
+def measured_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
+    """Each finished task's own time on its worker, as its task.json records it (NaN: not finished)."""
+    return pd.Series(
+        [
+            json.loads((task_dir(base, t.name) / "task.json").read_text())["seconds"] if is_done(base, t) else None
+            for t in tasks
+        ],
+        index=[t.name for t in tasks],
+        dtype=float,
+    )
+
+
 def dry_run_text(tasks: Sequence[Task], base: Path, workers: int) -> str:
     table = task_table(tasks, base)
     todo = table[table["status"] != "done"]
     known = todo["est_s"].dropna()
+    measured = measured_seconds(tasks, base).dropna()
     lines = [
         table.drop(columns=["name"]).to_string(index=False),
         "",
         f"{len(table)} tasks ({len(todo)} to do) under {sweep_dir(base)}",
+        f"finished: {len(measured)} tasks, {measured.sum() / 3600:.2f} core-hours measured (each task's task.json)",
         f"estimated: {known.sum() / 3600:.2f} core-hours for the {len(known)} tasks with an estimate"
         + (f", about {known.sum() / 3600 / workers:.2f} h on {workers} workers" if len(known) else "")
         + (f"; no estimate for {len(todo) - len(known)}" if len(known) < len(todo) else ""),
@@ -552,7 +612,7 @@ def _write_status(base, tasks, done, failed, skipped, seconds, attempts) -> None
         "done" if t.name in done else "failed" if t.name in failed else "skipped" if t.name in skipped else "to do"
         for t in tasks
     ]
-    table["seconds"] = [seconds.get(t.name, float("nan")) for t in tasks]
+    table["seconds"] = measured_seconds(tasks, base).fillna(pd.Series(seconds, dtype=float)).to_numpy()
     table["attempts"] = [attempts.get(t.name, 0) for t in tasks]
     save_csv(table, sweep_dir(base) / "tasks.csv")
 
