@@ -222,7 +222,7 @@ def test_a_task_whose_worker_is_lost_runs_again(dask_client, tmp_path):
     assert (task_dir(tmp_path, task.name) / "accuracy.csv.xz").exists()
 
 
-def test_a_changed_engine_source_makes_finished_tasks_stale_and_a_plot_does_not(tmp_path, capsys):
+def test_a_changed_engine_source_makes_finished_blocks_stale_and_a_plot_or_a_claim_does_not(tmp_path, capsys):
     """Each task records its code version; a merge and the CLI refuse tasks of another one, naming them."""
     import shutil
     from dataclasses import asdict
@@ -234,25 +234,31 @@ def test_a_changed_engine_source_makes_finished_tasks_stale_and_a_plot_does_not(
     base = tmp_path / "outputs" / "smoke"
     tasks = build_tasks("smoke", ["01_accuracy"], ["CartPole-v1"], runs_per_task=1)
     blocks = [t for t in tasks if t.kind == "block"]
-    for t in blocks:  # finished blocks, as execute_task records them, by the copy's code
-        task_dir(base, t.name).mkdir(parents=True)
-        write_json(
-            task_dir(base, t.name) / "task.json",
-            {"task": asdict(t), "seconds": 1.0, "engine": sweep.engine_version(t.notebook, code)},
-        )
-    assert sweep.stale_tasks(tasks, base, code) == []
+    merge = next(t for t in tasks if t.kind == "merge")
+
+    def finish(version_of) -> None:  # the tasks as execute_task records them, by that code
+        for t in tasks:
+            task_dir(base, t.name).mkdir(parents=True, exist_ok=True)
+            engine = sweep.engine_version(t.notebook, version_of, block=t.kind == "block")
+            write_json(task_dir(base, t.name) / "task.json", {"task": asdict(t), "seconds": 1.0, "engine": engine})
+
+    finish(code)
+    assert sweep.stale_tasks(tasks, base, code) == [] and sweep.outdated_derived(tasks, base, code) == []
     with open(code / "paperlib" / "plots" / "accuracy.py", "a") as f:
         f.write("\n# a change to a figure\n")
+    assert sweep.stale_tasks(tasks, base, code) == [] and sweep.outdated_derived(tasks, base, code) == []
+    with open(code / "paperlib" / "evidence" / "claims.py", "a") as f:  # what a merge computes, not a block
+        f.write("\n# a change to the claims\n")
     assert sweep.stale_tasks(tasks, base, code) == []
+    assert sweep.outdated_derived(tasks, base, code) == [merge.name]  # it runs again
     with open(code / "paperlib" / "control" / "nets.py", "a") as f:  # an engine source
         f.write("\n# a change\n")
     assert sweep.stale_tasks(tasks, base, code) == [t.name for t in blocks]
+    finish(None)
     assert sweep.stale_tasks(tasks, base) == []  # they were computed by the checkout's code
-    for t in blocks:  # now as if computed by the changed copy: another version than the checkout's
-        record = {"task": asdict(t), "seconds": 1.0, "engine": sweep.engine_version(t.notebook, code)}
-        write_json(task_dir(base, t.name) / "task.json", record)
+    finish(code)  # now as if computed by the changed copy: another version than the checkout's
     assert sweep.stale_tasks(tasks, base) == [t.name for t in blocks]
-    merge = next(t for t in tasks if t.kind == "merge")
+    shutil.rmtree(task_dir(base, merge.name))
     spec = sweep.specs_by_name(["01_accuracy"])[0]
     with pytest.raises(sweep.StaleTasks, match=blocks[0].name):
         sweep.merge_tables(spec, merge, base)

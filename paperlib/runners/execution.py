@@ -35,6 +35,14 @@ def notebook_specs() -> list[NotebookSpec]:
     return sorted(specs, key=lambda s: s.name)
 
 
+def spec_module(name: str) -> str:
+    """The module of ``NOTEBOOK_MODULES`` that holds the named notebook's SPEC (its experiment)."""
+    for module in NOTEBOOK_MODULES:
+        if importlib.import_module(module).SPEC.name == name:
+            return module
+    raise LookupError(f"no module of {NOTEBOOK_MODULES} holds the SPEC of notebook {name!r}")
+
+
 def specs_by_name(names: Sequence[str] | None, option: str = "--only") -> list[NotebookSpec]:
     """The specs of the named notebooks (all if ``names`` is empty); an unknown name raises ParameterError."""
     specs = notebook_specs()

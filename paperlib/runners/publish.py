@@ -41,7 +41,17 @@ def engine_modules(notebook: Path, root: Path | None = None) -> list[Path]:
         for c in nb.cells
         if c.cell_type == "code"
     )
-    todo, seen = [_imported(ast.parse(code), ())], set()
+    return _closure(_imported(ast.parse(code), ()), package)
+
+
+def experiment_modules(module: str, root: Path | None = None) -> list[Path]:
+    """The paperlib modules one module can run (``engine_modules``' walk from its import alone): for a
+    notebook's experiment module (that of its ``SPEC``), what computes the raw tables of its runs."""
+    return _closure({tuple(module.split("."))}, (root or repo_root()) / "paperlib")
+
+
+def _closure(names: set[tuple[str, ...]], package: Path) -> list[Path]:
+    todo, seen = [names], set()
     while todo:
         for name in todo.pop():
             if not name or name[0] != "paperlib" or (len(name) > 1 and name[1] == "runners"):
@@ -60,9 +70,14 @@ def source_stamp(notebook: Path, root: Path | None = None, figures: bool = True)
     """A hash of the engine a notebook runs (``engine_modules``): a change to any of them can change
     its outputs, a change to any other module cannot. ``figures=False`` leaves out ``plots/``, which
     draws the numbers and never computes one (a sweep task's code version)."""
+    return modules_stamp(engine_modules(notebook, root), root, figures)
+
+
+def modules_stamp(modules: list[Path], root: Path | None = None, figures: bool = True) -> str:
+    """A hash of the named modules' paths (in the package) and sources, ``plots/`` left out unless ``figures``."""
     package = (root or repo_root()) / "paperlib"
     h = hashlib.sha256()
-    for path in engine_modules(notebook, root):
+    for path in modules:
         name = path.relative_to(package).as_posix()
         if figures or not name.startswith("plots/"):
             h.update(name.encode() + b"\0" + path.read_bytes() + b"\0")

@@ -152,12 +152,17 @@ def is_done(base: Path, task: Task) -> bool:
 ENGINE_PACKAGES = ("torch", "numpy", "scipy", "pandas", "gymnasium", "box2d", "ale-py")
 
 
-def engine_version(notebook: str, root: Path | None = None) -> dict[str, Any]:
-    """The code version of a task's numbers: a hash of the engine modules its notebook runs, figures
-    (``plots/``) excluded (``publish.source_stamp``), and the versions of ``ENGINE_PACKAGES``."""
+def engine_version(notebook: str, root: Path | None = None, block: bool = False) -> dict[str, Any]:
+    """The code version of a task's numbers, with the versions of ``ENGINE_PACKAGES``. A block's numbers
+    are the raw tables of its runs, computed by its notebook's experiment module (the one holding its
+    ``SPEC``) and what that imports (``publish.experiment_modules``): a change to the claims, the
+    report or the figures leaves a block current, and its merge, which computes those, runs again. A
+    merge or whole task: every engine module its notebook runs, figures (``plots/``) excluded
+    (``publish.source_stamp``)."""
     import importlib.metadata
 
-    from .publish import source_stamp
+    from .execution import spec_module
+    from .publish import experiment_modules, modules_stamp, source_stamp
 
     packages = {}
     for name in ENGINE_PACKAGES:
@@ -165,24 +170,40 @@ def engine_version(notebook: str, root: Path | None = None) -> dict[str, Any]:
             packages[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
             packages[name] = "not installed"
-    path = specs_by_name([notebook])[0].path
-    return {"sources": source_stamp(path, root, figures=False), "packages": packages}
+    if block:
+        sources = modules_stamp(experiment_modules(spec_module(notebook), root), root, figures=False)
+    else:
+        sources = source_stamp(specs_by_name([notebook])[0].path, root, figures=False)
+    return {"sources": sources, "packages": packages}
 
 
-def stale_tasks(tasks: Sequence[Task], base: Path, root: Path | None = None) -> list[str]:
-    """The finished tasks whose recorded code version (``engine_version``) is not today's, by name: a
-    task recorded before versions were recorded is stale too."""
-    current: dict[str, dict[str, Any]] = {}
+def _of_another_version(tasks: Sequence[Task], base: Path, root: Path | None) -> list[str]:
+    """The finished tasks whose recorded code version (``engine_version``) is not today's: a task
+    recorded before versions were recorded is of another one too."""
+    current: dict[tuple[str, bool], dict[str, Any]] = {}
     out = []
     for t in tasks:
         if not is_done(base, t):
             continue
-        if t.notebook not in current:
-            current[t.notebook] = engine_version(t.notebook, root)
+        key = (t.notebook, t.kind == "block")
+        if key not in current:
+            current[key] = engine_version(t.notebook, root, block=t.kind == "block")
         recorded = json.loads((task_dir(base, t.name) / "task.json").read_text()).get("engine")
-        if recorded != current[t.notebook]:
+        if recorded != current[key]:
             out.append(t.name)
     return out
+
+
+def stale_tasks(tasks: Sequence[Task], base: Path, root: Path | None = None) -> list[str]:
+    """The finished blocks of another code version, by name: their numbers cannot be combined with today's."""
+    blocks = [t for t in tasks if t.kind == "block"]
+    return _of_another_version(blocks, base, root)
+
+
+def outdated_derived(tasks: Sequence[Task], base: Path, root: Path | None = None) -> list[str]:
+    """The finished merges and whole tasks of another code version: they run again (a merge's inputs,
+    its blocks, are checked apart, by ``stale_tasks``)."""
+    return _of_another_version([t for t in tasks if t.kind != "block"], base, root)
 
 
 class StaleTasks(RuntimeError):
@@ -230,7 +251,7 @@ def execute_task(task: Task, base: str) -> dict[str, Any]:
         raise TaskFailed(_failure(task, base_path, out, partial, err)) from None
     record = {
         "name": task.name,
-        "engine": engine_version(task.notebook),
+        "engine": engine_version(task.notebook, block=task.kind == "block"),
         "seconds": round(time.perf_counter() - start, 2),
         "host": socket.gethostname(),
         "finished_utc": pd.Timestamp.now("UTC").isoformat(timespec="seconds"),
@@ -295,7 +316,7 @@ def _failure(task: Task, base: Path, out: Path, partial: Path, err: BaseExceptio
 def merge_tables(spec: NotebookSpec, task: Task, base: Path) -> list[Path]:
     """Concatenate the raw tables of a merge task's blocks into the job's folder, each table's rows in
     the notebook's own order (``NotebookSpec.table_order``), atomically."""
-    current = engine_version(task.notebook)
+    current = engine_version(task.notebook, block=True)
     records = {dep: json.loads((task_dir(base, dep) / "task.json").read_text()) for dep in task.deps}
     stale = [dep for dep, record in records.items() if record.get("engine") != current]
     if stale:
@@ -362,7 +383,7 @@ def _job_blocks(task: Task, preset: str) -> list[Task]:
 def task_table(tasks: Sequence[Task], base: Path) -> pd.DataFrame:
     """The tasks as a table: name, notebook, job, kind, the block's runs, status, estimated seconds."""
     est = estimate_seconds(tasks, base)
-    stale = set(stale_tasks(tasks, base))
+    stale, outdated = set(stale_tasks(tasks, base)), set(outdated_derived(tasks, base))
     rows = []
     for t in tasks:
         p = t.parameters
@@ -376,11 +397,17 @@ def task_table(tasks: Sequence[Task], base: Path) -> pd.DataFrame:
                 "runs": p.get("runs", ""),
                 "parameters": " ".join(f"{k}={_short(v)}" for k, v in sorted(p.items())),
                 "deps": len(t.deps),
-                "status": ("stale" if t.name in stale else "done") if is_done(base, t) else "to do",
+                "status": _status(t, base, stale, outdated),
                 "est_s": round(est[t.name], 1),
             }
         )
     return pd.DataFrame(rows)
+
+
+def _status(task: Task, base: Path, stale: set[str], outdated: set[str]) -> str:
+    if not is_done(base, task):
+        return "to do"
+    return "stale" if task.name in stale else "runs again" if task.name in outdated else "done"
 
 
 def _short(value: Any) -> str:
@@ -489,16 +516,21 @@ def run_sweep(
     stale = stale_tasks(tasks, base)
     if stale:  # before any work: a sweep never mixes code versions
         raise StaleTasks(stale, base)
+    rerun = outdated_derived(tasks, base)
+    for name in rerun:
+        shutil.rmtree(task_dir(base, name))
     done = {t.name for t in tasks if is_done(base, t)}
     failed: dict[str, str] = {}
     skipped: dict[str, str] = {}
     attempts: dict[str, int] = {}
     seconds: dict[str, float] = {}
     log.info(
-        "sweep of %d tasks (%d done before, %d interrupted attempts cleared) on %s",
+        "sweep of %d tasks (%d done before, %d interrupted attempts cleared, %d merges or whole tasks of "
+        "another code version to run again) on %s",
         len(tasks),
         len(done),
         cleared,
+        len(rerun),
         client.scheduler.address if client.scheduler else "?",
     )
     futures = as_completed()
