@@ -6,7 +6,7 @@ WORKERS ?= 2
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.paperlib-installed
 
-.PHONY: reproduce test lint docs benchmark clean-venv
+.PHONY: reproduce test lint docs benchmark paper-check clean-venv
 
 $(STAMP): environment.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,11 @@ lint: $(STAMP)
 test: lint
 	PAPERLIB_PRESET=smoke MPLBACKEND=Agg $(BIN)/python -m pytest tests notebooks/00_theory.ipynb \
 		--nbval-lax --nbval-current-env -p no:randomly -q
+
+# Outside `make test` (minutes): the committed paper-preset blocks merged again in a scratch folder; every
+# table committed under outputs/paper/01_accuracy and 02_planning must come out byte for byte.
+paper-check: $(STAMP)
+	$(BIN)/python -m paperlib.runners.remerge --preset paper --only 01_accuracy 02_planning
 
 benchmark: $(STAMP)
 	$(BIN)/python benchmarks/population.py

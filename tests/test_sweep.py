@@ -161,6 +161,51 @@ def test_a_sweep_carried_by_its_committed_files_resumes_elsewhere_and_runs_only_
     assert status.loc[[t.name for t in blocks], "seconds"].equals(before.loc[[t.name for t in blocks], "seconds"])
 
 
+def test_the_paper_check_merges_again_and_finds_a_changed_table(smoke_sweep, dask_client, tmp_path):
+    import shutil
+
+    from paperlib.runners.remerge import remerge
+
+    original, tasks, _ = smoke_sweep
+    base = tmp_path / "smoke"
+    shutil.copytree(original, base)
+    tables = [base / notebook / "CartPole-v1" / name for notebook, names in TABLES.items() for name in names]
+    changed = base / "02_planning" / "CartPole-v1" / "auc_runs.csv"
+    changed.write_text(changed.read_text().replace("CartPole-v1", "CartPole-v0", 1))
+    same = remerge(tasks, base, tables, dask_client)
+    assert [t for t, equal in same.items() if not equal] == [changed] and len(same) == len(tables)
+    assert changed.read_text().count("CartPole-v0") == 1  # the check writes nothing under base
+
+
+def test_a_block_is_estimated_from_the_finished_blocks_of_its_population(tmp_path):
+    from dataclasses import asdict
+
+    from paperlib.util.results import write_json
+
+    tasks = build_tasks("paper", ["02_planning"], ["CartPole-v1"], runs_per_task=20)  # 20, 20 and 10 runs
+    n3 = [t for t in tasks if t.kind == "block" and t.parameters["critics"] == ["multi_step"]]
+    n3 = [t for t in n3 if t.parameters["horizons"] == [3]]
+    first, second, last = sorted(n3, key=lambda t: t.parameters["first_run"])
+    task_dir(tmp_path, first.name).mkdir(parents=True)
+    write_json(task_dir(tmp_path, first.name) / "task.json", {"task": asdict(first), "seconds": 100.0})
+    est = sweep.estimate_seconds(tasks, tmp_path)
+    assert est[first.name] == est[second.name] == 100.0 and est[last.name] == 50.0  # half the runs
+    other = next(t for t in tasks if t.kind == "block" and t.parameters["horizons"] == [5])
+    assert est[other.name] != 100.0  # another population: not informed by it
+
+
+def test_hours_start_only_the_tasks_that_fit_and_leave_the_others_for_later(dask_client, tmp_path):
+    tasks = build_tasks("smoke", ["01_accuracy"], ["Acrobot-v1"], runs_per_task=1)
+    none_fit = run_sweep(tasks, tmp_path / "a", dask_client, progress=False, hours=0)
+    assert none_fit.ok and none_fit.done == [] and set(none_fit.deferred) == {t.name for t in tasks}
+    assert not list((tmp_path / "a" / "sweep" / "tasks").glob("[!.]*"))  # nothing ran
+    assert "would end it after 0 h" in none_fit.deferred[tasks[0].name]
+    assert "it reads" in none_fit.deferred[tasks[-1].name]  # the merge waits on its blocks
+    one = [t for t in tasks if t.kind == "block"][:1]
+    fits = run_sweep(one, tmp_path / "b", dask_client, progress=False, hours=1)
+    assert fits.ok and fits.done == [one[0].name] and not fits.deferred
+
+
 def test_a_failing_task_is_retried_reported_and_the_others_go_on(dask_client, tmp_path):
     bad = Task("00_theory", "smoke", "", "whole", {"n_states": 1})  # fails when the notebook checks it
     reader = Task("04_report", "smoke", "", "whole", {}, deps=(bad.name,))
@@ -268,6 +313,16 @@ def test_a_changed_engine_source_makes_finished_blocks_stale_and_a_plot_or_a_cla
     err = capsys.readouterr().err
     assert f"{len(blocks)} finished tasks were computed by another version" in err and blocks[0].name in err
     assert set(sweep.task_table(tasks, base)["status"]) == {"stale", "to do"}
+
+
+def test_a_build_label_is_not_a_version_and_a_release_is():
+    ours = {"sources": "abc", "packages": {"torch": "2.13.0+cpu", "numpy": "2.4.6"}}
+    cuda_build = {"sources": "abc", "packages": {"torch": "2.13.0", "numpy": "2.4.6"}}
+    other_release = {"sources": "abc", "packages": {"torch": "2.12.0+cpu", "numpy": "2.4.6"}}
+    assert sweep.comparable(ours) == sweep.comparable(cuda_build)
+    assert sweep.comparable(ours) != sweep.comparable(other_release)
+    assert sweep.comparable(ours) != sweep.comparable({**ours, "sources": "abd"})
+    assert sweep.comparable(None) is None  # a task recorded before versions were: of another version
 
 
 PAPER = repo_root() / "outputs" / "paper"

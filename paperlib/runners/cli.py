@@ -177,7 +177,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     where = f"the scheduler at {args.scheduler}" if args.scheduler else f"a local cluster of {workers} workers"
     print(f"paperlib: {len(tasks)} tasks on {where}; log: {sweep.sweep_dir(base) / 'sweep.log'}", flush=True)
     try:
-        result = sweep.run_sweep(tasks, base, client, retries=args.retries, progress=not args.quiet)
+        result = sweep.run_sweep(tasks, base, client, retries=args.retries, progress=not args.quiet, hours=args.hours)
     except KeyboardInterrupt:
         print("paperlib: sweep interrupted; the same command resumes it", file=sys.stderr)
         return 130
@@ -189,6 +189,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(f"paperlib: FAILED {error}", file=sys.stderr)
     for name, why in result.skipped.items():
         print(f"paperlib: skipped {name}: {why}", file=sys.stderr)
+    for name, why in result.deferred.items():
+        print(f"paperlib: left for a later sweep {name}: {why}", file=sys.stderr)
     print(f"paperlib: {len(result.done)} of {len(tasks)} tasks done in {result.seconds:.0f} s under {base}")
     return 0 if result.ok else 1
 
@@ -261,6 +263,16 @@ def _at_least(lowest: int):
 _positive, _nonnegative = _at_least(1), _at_least(0)
 
 
+def _hours(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: expected a number of hours >= 0") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"{value} is not allowed: expected a number of hours >= 0")
+    return value
+
+
 DEVICE_HELP = (
     "where the notebooks that take a device (01, 02, 03) put their tensors; default: each preset's "
     "(cpu for 01 and 02, auto for 03)"
@@ -278,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--preset",
         default=default_preset(),
         choices=PRESETS,
-        help="smoke: seconds per notebook; quick: every notebook in about 31 min on 2 cores; "
+        help="smoke: seconds per notebook; quick: every notebook in about an hour on 2 cores; "
         "paper: appendix settings and 50 runs",
     )
     p_rep.add_argument("--only", nargs="+", metavar="NOTEBOOK", help="run only these notebooks (by name)")
@@ -338,6 +350,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=_nonnegative,
         default=sweep.DEFAULT_RETRIES,
         help="attempts after the first of a failing task (default %(default)s)",
+    )
+    p_sw.add_argument(
+        "--hours",
+        type=_hours,
+        help="start no task whose estimate would end it more than this many hours from now (a sitting, a "
+        "batch job's walltime); the tasks not started are listed, and the same command resumes them",
     )
     p_sw.add_argument(
         "--dry-run", action="store_true", help="print the task table (parameters, status, estimated cost) and stop"

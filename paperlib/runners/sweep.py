@@ -18,6 +18,7 @@ import hashlib
 import json
 import logging
 import lzma
+import re
 import shutil
 import signal
 import socket
@@ -39,7 +40,7 @@ DEFAULT_RUNS_PER_TASK = 10
 # Runs per block where the notebook's own measurement chose another (benchmarks/sweep.py --paper-costs 4
 # --runs 10 25 50, docs/sweep.md): a planning population's cost per run falls by a fifth from 10 runs
 # to 25 (the one-step model, Cart Pole) and little more at 50, while an accuracy population's does not
-# fall at all; 25 keeps every task short enough to finish within one sitting on the 2-core machine.
+# fall at all; 25, not 50, halves the longest tasks (a task stopped before its end is run again whole).
 RUNS_PER_TASK = {"02_planning": 25}
 DEFAULT_RETRIES = 2
 CONNECT_TIMEOUT_S = 5
@@ -47,8 +48,9 @@ CONNECT_TIMEOUT_S = 5
 # and imports; every task pays it. A merge task's notebook reads tables instead of running: ~20 s.
 TASK_OVERHEAD_S = 8.0
 MERGE_SECONDS = 20.0
-# A finished block keeps each raw table xz-compressed (``<table>.xz``): on the quick preset's tables
-# 2.6-11 bytes a row for accuracy, planning and returns, 25-30 for diagnostics, 5-20x less than the CSV.
+POLL_S = 2.0  # how often the sweep looks for finished tasks: a task takes seconds to hours
+# A finished block keeps each raw table xz-compressed (``<table>.xz``): 2.5-11 bytes a row for accuracy,
+# planning and returns, 35-44 for a model-based learner's diagnostics, 3-20x less than the CSV.
 PACKED = ".xz"
 XZ_PRESET = 6
 
@@ -189,9 +191,19 @@ def _of_another_version(tasks: Sequence[Task], base: Path, root: Path | None) ->
         if key not in current:
             current[key] = engine_version(t.notebook, root, block=t.kind == "block")
         recorded = json.loads((task_dir(base, t.name) / "task.json").read_text()).get("engine")
-        if recorded != current[key]:
+        if comparable(recorded) != comparable(current[key]):
             out.append(t.name)
     return out
+
+
+def comparable(engine: dict[str, Any] | None) -> dict[str, Any] | None:
+    """A recorded code version as versions are compared: a package's local build label (torch's
+    ``+cpu``) is recorded but not compared, so a machine with another build of the same releases (a
+    CUDA build of torch) resumes and merges the same tasks. Builds and hosts can differ in the last
+    bits of a float, as two CPUs can; the code cannot."""
+    if not engine:
+        return engine
+    return {**engine, "packages": {k: str(v).split("+")[0] for k, v in engine.get("packages", {}).items()}}
 
 
 def stale_tasks(tasks: Sequence[Task], base: Path, root: Path | None = None) -> list[str]:
@@ -318,7 +330,7 @@ def merge_tables(spec: NotebookSpec, task: Task, base: Path) -> list[Path]:
     the notebook's own order (``NotebookSpec.table_order``), atomically."""
     current = engine_version(task.notebook, block=True)
     records = {dep: json.loads((task_dir(base, dep) / "task.json").read_text()) for dep in task.deps}
-    stale = [dep for dep, record in records.items() if record.get("engine") != current]
+    stale = [dep for dep, record in records.items() if comparable(record.get("engine")) != comparable(current)]
     if stale:
         raise StaleTasks(stale, base)
     parts: dict[str, list[tuple[str, Path]]] = {}
@@ -342,10 +354,11 @@ def merge_tables(spec: NotebookSpec, task: Task, base: Path) -> list[Path]:
 # The cost estimate (for --dry-run and the progress bar's order)
 # --------------------------------------------------------------------------------------------
 def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
-    """Seconds each task should take on one core: its own time if an earlier sweep finished it; else
-    its job's time recorded by `paperlib reproduce` in ``base``/timings.csv, or at the quick preset
-    (the committed outputs/quick/timings.csv) scaled by the work (runs × episodes × horizons) of the
-    task against that job's; a merge task: MERGE_SECONDS. NaN where nothing is known."""
+    """Seconds each task should take on one core: its own time if an earlier sweep finished it; a block
+    whose population has finished blocks among ``tasks``: their time scaled by its work (runs ×
+    episodes × horizons) against theirs; else its job's time recorded by `paperlib reproduce` in
+    ``base``/timings.csv, or at the quick preset (the committed outputs/quick/timings.csv), scaled by
+    the work of the task against that job's; a merge task: MERGE_SECONDS. NaN where nothing is known."""
     from ..evidence.report import timings
 
     recorded = {}
@@ -354,11 +367,20 @@ def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
         for row in timings(source).itertuples():
             recorded[(row.notebook, "" if pd.isna(row.job) else str(row.job))] = (preset, float(row.seconds))
     work_of: dict[tuple[str, str, str], float] = {}
+    finished = measured_seconds(tasks, base)
+    siblings: dict[tuple[str, ...], list[float]] = {}  # a population's finished blocks: seconds, work
+    for t in tasks:
+        if t.kind == "block" and not pd.isna(finished[t.name]):
+            seconds_work = siblings.setdefault(_population(t), [0.0, 0.0])
+            seconds_work[0] += finished[t.name]
+            seconds_work[1] += t.work
     out = []
     for task in tasks:
-        done = task_dir(base, task.name) / "task.json"
-        if done.exists():
-            out.append(float(json.loads(done.read_text())["seconds"]))
+        if not pd.isna(finished[task.name]):
+            out.append(float(finished[task.name]))
+        elif task.kind == "block" and _population(task) in siblings:
+            seconds, work = siblings[_population(task)]
+            out.append(seconds * task.work / work)
         elif task.kind == "merge":
             out.append(MERGE_SECONDS)
         elif (task.notebook, task.job) not in recorded:
@@ -373,6 +395,11 @@ def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
                 work_of[key] = sum(t.work for t in _job_blocks(task, preset))
             out.append(TASK_OVERHEAD_S + seconds * task.work / work_of[key])
     return pd.Series(out, index=[t.name for t in tasks], dtype=float)
+
+
+def _population(task: Task) -> tuple[str, ...]:
+    """What a block's runs belong to: its notebook, preset, job and label without its runs."""
+    return (task.notebook, task.preset, task.job, re.sub(r"-?runs\d+-\d+$", "", task.label))
 
 
 def _job_blocks(task: Task, preset: str) -> list[Task]:
@@ -452,6 +479,7 @@ class SweepResult:
     failed: dict[str, str]  # name -> the last attempt's error (with its error notebook)
     skipped: dict[str, str]  # name -> why (a task it reads failed)
     seconds: float
+    deferred: dict[str, str] = field(default_factory=dict)  # name -> why it was not started (``hours``)
 
     @property
     def ok(self) -> bool:
@@ -464,6 +492,11 @@ def connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
     from distributed import Client, LocalCluster
 
     if scheduler is None:
+        import dask
+
+        # Each worker process took 6% of a core beside its notebook's kernel on the 2-core machine (ps,
+        # 2026-12-17); its statistical profiler, sampling every 10 ms, serves nothing a sweep reads.
+        dask.config.set({"distributed.worker.profile.enabled": False})
         cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
@@ -495,18 +528,25 @@ def run_sweep(
     client: Any,
     retries: int = DEFAULT_RETRIES,
     progress: bool = True,
+    hours: float | None = None,
 ) -> SweepResult:
     """Run every task not already done, each once its dependencies are, longest (by estimate) first.
 
     A failed task (its notebook raised, or its worker was lost) is tried again up to ``retries``
     times, then reported with its error notebook; the tasks that read it are skipped, the others go
     on. Progress goes to a bar and to ``<base>/sweep/sweep.log``; the task table with each task's
-    status and seconds to ``<base>/sweep/tasks.csv``, rewritten as tasks finish.
+    status and seconds to ``<base>/sweep/tasks.csv``, rewritten as tasks finish. With ``hours``, a
+    task starts only when a worker is free and its estimate (``estimate_seconds``) ends it within
+    ``hours`` of the sweep's start; the others are left ``deferred``, for a later sweep, so a sweep
+    cut into sittings (or batch jobs of a fixed walltime) loses no task half run.
     """
     from distributed import as_completed
     from tqdm import tqdm
 
     Param("retries", "int", "", minimum=0).check(retries)
+    if hours is not None:
+        Param("hours", "float", "", minimum=0).check(hours)
+    deadline = None if hours is None else time.time() + 3600 * hours
     base = Path(base)
     start = time.perf_counter()
     log = _logger(base)
@@ -553,6 +593,19 @@ def run_sweep(
         running[future] = task.name
         futures.add(future)
 
+    def fill() -> None:
+        """Submit the ready tasks, longest first; with a deadline, only into free workers and only
+        those whose estimate ends them in time (a shorter one may fit where a longer one does not)."""
+        free = max(1, sum(client.nthreads().values())) - len(running) if deadline is not None else None
+        for task in sorted(ready(), key=lambda t: -est[t.name]):
+            if free is not None:
+                if free <= 0:
+                    break
+                if time.time() + est[task.name] > deadline:
+                    continue
+                free -= 1
+            submit(task)
+
     def skip_readers(name: str) -> None:
         for t in tasks:
             if name in t.deps and t.name not in skipped:
@@ -564,14 +617,14 @@ def run_sweep(
     _write_status(base, tasks, done, failed, skipped, seconds, attempts)
     with _interrupts_as_keyboard_interrupt():
         try:
-            for task in sorted(ready(), key=lambda t: -est[t.name]):
-                submit(task)
+            fill()
             while running:
                 batch = futures.next_batch(block=False)
                 if not batch:
-                    bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=False)
+                    if progress:  # asking the scheduler what runs costs it work: only for a bar that shows it
+                        bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=False)
                     bar.update(0)  # redraws at most every mininterval
-                    time.sleep(0.5)
+                    time.sleep(POLL_S)
                     continue
                 for future in batch:
                     name = running.pop(future)
@@ -584,15 +637,14 @@ def run_sweep(
                         error = _describe(future.exception())
                         log.info("attempt %d of %s failed: %s", attempts[name], name, error)
                         if attempts[name] <= retries:
-                            submit(by_name[name])
-                            continue
+                            continue  # ready again: fill() submits it
                         failed[name] = error
                         skip_readers(name)
-                    for task in sorted(ready(), key=lambda t: -est[t.name]):
-                        submit(task)
-                    _write_status(base, tasks, done, failed, skipped, seconds, attempts)
+                fill()
+                _write_status(base, tasks, done, failed, skipped, seconds, attempts)
                 bar.n = len(done) + len(failed) + len(skipped)
-                bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=True)
+                if progress:
+                    bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=True)
         except KeyboardInterrupt:
             log.info("interrupted with %d tasks running; finished tasks are kept, a rerun resumes", len(running))
             for future in running:
@@ -601,16 +653,25 @@ def run_sweep(
         finally:
             bar.close()
             _write_status(base, tasks, done, failed, skipped, seconds, attempts)
-    for t in tasks:  # waiting on a task that is not part of this sweep and not done
-        if t.name not in done and t.name not in failed and t.name not in skipped:
-            skipped[t.name] = f"it reads {[d for d in t.deps if d not in done]}, not done and not in this sweep"
-    result = SweepResult(sorted(done), failed, skipped, time.perf_counter() - start)
+    deferred: dict[str, str] = {}
+    for t in tasks:
+        if t.name in done or t.name in failed or t.name in skipped:
+            continue
+        waits = [d for d in t.deps if d not in done]
+        if deadline is None:  # waiting on a task that is not part of this sweep and not done
+            skipped[t.name] = f"it reads {waits}, not done and not in this sweep"
+        elif waits:
+            deferred[t.name] = f"it reads {len(waits)} tasks not done"
+        else:
+            deferred[t.name] = f"not started: its estimate, {est[t.name] / 60:.0f} min, would end it after {hours} h"
+    result = SweepResult(sorted(done), failed, skipped, time.perf_counter() - start, deferred)
     log.info(
-        "sweep finished in %.0f s: %d done, %d failed, %d skipped",
+        "sweep finished in %.0f s: %d done, %d failed, %d skipped, %d left for a later sweep",
         result.seconds,
         len(done),
         len(failed),
         len(skipped),
+        len(deferred),
     )
     for error in failed.values():
         log.info("FAILED %s", error)

@@ -1,0 +1,68 @@
+"""`make paper-check`: committed sweep blocks merged again in a scratch folder, the committed tables compared."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any, Sequence
+
+from ..config import repo_root
+from .sweep import Task, build_tasks, connect, is_done, packed_files, run_sweep
+
+
+def committed_tables(base: Path, notebooks: Sequence[str]) -> list[Path]:
+    """The CSV files git holds under ``base/<notebook>/`` for each notebook: the summaries and claims
+    its merges wrote and the report reads."""
+    root = repo_root()
+    folders = [str((base / n).relative_to(root)) for n in notebooks]
+    listed = subprocess.run(["git", "ls-files", "--", *folders], cwd=root, capture_output=True, text=True, check=True)
+    return sorted(root / p for p in listed.stdout.splitlines() if p.endswith(".csv"))
+
+
+def remerge(tasks: Sequence[Task], base: Path, tables: Sequence[Path], client: Any) -> dict[Path, bool]:
+    """Run the merges of ``tasks`` again in a scratch copy of ``base``'s packed blocks and say, for each
+    of ``tables`` (files under ``base``), whether the merge wrote the same bytes."""
+    missing = [t.name for t in tasks if t.kind == "block" and not is_done(base, t)]
+    if missing:
+        raise FileNotFoundError(f"{len(missing)} blocks are not finished under {base} (e.g. {missing[0]})")
+    with tempfile.TemporaryDirectory() as tmp:
+        scratch = Path(tmp) / base.name
+        for path in packed_files(base, tasks):
+            (scratch / path.relative_to(base)).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(path, scratch / path.relative_to(base))
+        result = run_sweep(tasks, scratch, client, progress=False)
+        if not result.ok:
+            raise RuntimeError(f"the merges failed: {result.failed} {result.skipped}")
+        return {t: (scratch / t.relative_to(base)).read_bytes() == t.read_bytes() for t in tables}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="paper")
+    parser.add_argument("--only", nargs="+", default=["01_accuracy", "02_planning"], metavar="NOTEBOOK")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args(argv)
+    base = repo_root() / "outputs" / args.preset
+    tasks = [t for t in build_tasks(args.preset, args.only) if t.kind in ("block", "merge")]
+    tables = committed_tables(base, args.only)
+    if not tables:
+        print(f"paperlib: no committed tables under {base} for {args.only}", file=sys.stderr)
+        return 1
+    client, cluster = connect(None, args.workers)
+    try:
+        same = remerge(tasks, base, tables, client)
+    finally:
+        client.close()
+        cluster.close()
+    for path, equal in same.items():
+        print(f"{'same' if equal else 'DIFFERENT':<9} {path.relative_to(repo_root())}")
+    print(f"paperlib: {sum(same.values())} of {len(same)} committed tables merged again byte for byte")
+    return 0 if all(same.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
