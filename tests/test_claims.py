@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from paperlib.config import repo_root
-from paperlib.evidence import claims, previous_rules, report
+from paperlib.evidence import claims, previous_rules, progress, report
 from paperlib.evidence.stats import bootstrap_ci, iqm, performance_profile, stratified_iqm_ci
 
 RUNS = 12
@@ -392,14 +392,18 @@ def test_report_lists_missing_notebooks(tmp_path):
     assert (base / "claims.csv").exists()
 
 
-COMMITTED = repo_root() / "outputs" / "quick"
+OUTPUTS = repo_root() / "outputs"
 
 
-@pytest.mark.skipif(not (COMMITTED / "claims.csv").exists(), reason="no committed quick-preset report")
-def test_committed_report_matches_its_summaries():
-    """A stale report cannot land: the committed claims are recomputed from the committed summaries."""
-    committed = pd.read_csv(COMMITTED / "claims.csv", keep_default_na=False, na_values=[""])
-    again = report.claims_table(report.load_summaries(COMMITTED))
+@pytest.mark.parametrize("preset", ["quick", "paper"])
+def test_committed_report_matches_its_summaries(preset):
+    """A stale report cannot land: the committed claims are recomputed from the committed summaries,
+    and the report's account of what is missing from what the preset's folder holds."""
+    committed_dir = OUTPUTS / preset
+    if not (committed_dir / "claims.csv").exists():
+        pytest.skip(f"no committed {preset}-preset report")
+    committed = pd.read_csv(committed_dir / "claims.csv", keep_default_na=False, na_values=[""])
+    again = report.claims_table(report.load_summaries(committed_dir))
     keys = ["claim_id", "env_id"]
     committed["env_id"] = committed["env_id"].fillna("")
     a, b = committed.set_index(keys).sort_index(), again.set_index(keys).sort_index()
@@ -407,17 +411,68 @@ def test_committed_report_matches_its_summaries():
     assert (a["verdict"] == b["verdict"]).all()
     for col in ("estimate", "low", "high"):
         np.testing.assert_allclose(a[col].astype(float), b[col].astype(float), rtol=1e-9, equal_nan=True)
-    text = (COMMITTED / "REPORT.md").read_text()
+    text = (committed_dir / "REPORT.md").read_text()
     for r in b.reset_index().itertuples():
         assert f"| {r.claim_id} | {r.env_id} |" in text and r.verdict in text
-    assert report.headline_markdown(again, "quick") in text
-    robust = report.robustness_table(report.load_summaries(COMMITTED))
+    assert report.headline_markdown(again, preset) in text
+    done = progress.completeness(committed_dir)
+    assert progress.section_markdown(done) in text, "the report's account of what is missing is stale"
+    robust = report.robustness_table(report.load_summaries(committed_dir))
     if len(robust):  # the planning claims with a step size per learner, as committed
-        committed_robust = pd.read_csv(COMMITTED / "claims_per_learner_lr.csv")
+        committed_robust = pd.read_csv(committed_dir / "claims_per_learner_lr.csv")
         assert committed_robust["verdict"].tolist() == robust["verdict"].tolist()
         np.testing.assert_allclose(committed_robust["estimate"], robust["estimate"], rtol=1e-9, equal_nan=True)
-    readme = (repo_root() / "README.md").read_text()
-    assert report.with_readme_headlines(readme, again) == readme, "README's headlines are stale"
+    if preset == "quick":  # the README's lines of both presets, once
+        readme = (repo_root() / "README.md").read_text()
+        assert progress.with_readme_lines(readme, OUTPUTS) == readme, "README's lines are stale: paperlib headlines"
+
+
+def test_the_headlines_command_rewrites_only_the_readmes_headlines(tmp_path, capsys):
+    from paperlib.runners.cli import main
+
+    committed = (repo_root() / "README.md").read_text()
+    stale = committed.replace(report.HEADLINES_BEGIN + "\n", report.HEADLINES_BEGIN + "\n- an old line\n")
+    stale = stale.replace(progress.PAPER_BEGIN + "\n", progress.PAPER_BEGIN + "\n- an old line\n")
+    (tmp_path / "README.md").write_text(stale)
+    assert main(["headlines", "--readme", str(tmp_path / "README.md")]) == 0
+    assert (tmp_path / "README.md").read_text() == committed  # the committed README is current (see above)
+
+
+def test_the_paper_scale_lines_give_a_headline_only_for_a_complete_notebook(tmp_path):
+    base = tmp_path / "paper"
+    for env_id in ("CartPole-v1", "Acrobot-v1"):
+        (base / "02_planning" / env_id).mkdir(parents=True)
+        planning_runs(env_id, PLANNING).to_csv(base / "02_planning" / env_id / "auc_runs.csv", index=False)
+    (base / "sweep").mkdir()
+    pd.DataFrame(
+        {
+            "notebook": ["02_planning"] * 3 + ["01_accuracy"],
+            "job": ["CartPole-v1", "Acrobot-v1", "LunarLander-v3", "Acrobot-v1"],
+            "status": ["done", "done", "to do", "to do"],
+            "seconds": [3600.0, 1800.0, None, None],
+        }
+    ).to_csv(base / "sweep" / "tasks.csv", index=False)
+    done = progress.completeness(base)
+    table = report.claims_table(report.load_summaries(base))
+    lines = progress.paper_scale_markdown(table, done).splitlines()
+    assert lines[0] == "- **01_accuracy** (paper preset): not complete: 0 of 1 tasks done, 0.0 core-hours so far."
+    assert lines[1].startswith(
+        "- **02_planning** (paper preset): not complete: 2 of 3 tasks done, 1.5 core-hours so far"
+    )
+    assert lines[1].endswith("results for Cart Pole, Acrobot in outputs/paper/REPORT.md.")
+    assert progress.missing_domains(done) == {"02_planning": ["LunarLander-v3"]}
+    assert "**02_planning** has no results yet for Lunar Lander" in progress.section_markdown(done)
+    (base / "02_planning" / "LunarLander-v3").mkdir()
+    planning_runs("LunarLander-v3", PLANNING).to_csv(
+        base / "02_planning" / "LunarLander-v3" / "auc_runs.csv", index=False
+    )
+    done = progress.completeness(base)
+    table = report.claims_table(report.load_summaries(base))
+    complete = f"- **02_planning** (paper preset): {report.headlines(table)['02_planning']}"
+    assert progress.paper_scale_markdown(table, done).splitlines()[1] == complete
+    text = progress.write_report(base, "paper")[1].read_text()
+    assert text.index(progress.SECTION) < text.index("## Claims")
+    assert "| 02_planning | LunarLander-v3 | written | 0 | 1 |" in text and "| 03_breakout |  | missing |" in text
 
 
 def test_accuracy_and_breakout_claims_refuse_duplicates():

@@ -10,9 +10,16 @@ import pytest
 from paperlib.config import repo_root
 from paperlib.runners import publish
 
-COMMITTED = repo_root() / "outputs" / "quick"
-NOTEBOOKS = sorted((COMMITTED / "notebooks").glob("*.ipynb"))
+OUTPUTS = repo_root() / "outputs"
 BROWSER = shutil.which("chromium") or shutil.which("chromium-browser")
+PRESETS = ["quick", "paper"]  # the presets whose executed notebooks are committed
+
+
+def _committed(preset: str) -> list:
+    notebooks = sorted((OUTPUTS / preset / "notebooks").glob("*.ipynb"))
+    if not notebooks:
+        pytest.skip(f"no committed executed notebooks of the {preset} preset")
+    return notebooks
 
 
 def _text(nb: nbformat.NotebookNode) -> str:
@@ -26,18 +33,21 @@ def _text(nb: nbformat.NotebookNode) -> str:
     return "\n".join(parts)
 
 
-@pytest.mark.skipif(not NOTEBOOKS, reason="no committed executed notebooks")
-def test_committed_notebooks_ran_on_the_committed_code():
-    assert publish.stale(NOTEBOOKS) == [], "re-execute the quick preset (paperlib reproduce --preset quick)"
-    names = {p.stem.split("--")[0] for p in NOTEBOOKS}
-    assert names == {"00_theory", "01_accuracy", "02_planning", "03_breakout", "04_report", "05_beyond"}
+@pytest.mark.parametrize("preset", PRESETS)
+def test_committed_notebooks_ran_on_the_committed_code(preset):
+    notebooks = _committed(preset)
+    assert publish.stale(notebooks) == [], f"re-execute the {preset} preset's notebooks (paperlib reproduce)"
+    if preset == "quick":
+        names = {p.stem.split("--")[0] for p in notebooks}
+        assert names == {"00_theory", "01_accuracy", "02_planning", "03_breakout", "04_report", "05_beyond"}
 
 
-@pytest.mark.skipif(not NOTEBOOKS, reason="no committed executed notebooks")
-def test_committed_notebooks_print_the_committed_verdicts():
-    claims = pd.read_csv(COMMITTED / "claims.csv", keep_default_na=False, na_values=[""])
+@pytest.mark.parametrize("preset", PRESETS)
+def test_committed_notebooks_print_the_committed_verdicts(preset):
+    notebooks = _committed(preset)
+    claims = pd.read_csv(OUTPUTS / preset / "claims.csv", keep_default_na=False, na_values=[""])
     claims["env_id"] = claims["env_id"].fillna("")
-    for path in NOTEBOOKS:
+    for path in notebooks:
         name, _, env_id = path.stem.partition("--")
         text = _text(nbformat.read(path, as_version=4))
         rows = claims if name == "04_report" else claims[claims["notebook"] == name]
@@ -76,7 +86,8 @@ def test_the_site_of_executed_notebooks_opens_in_a_browser(smoke_reproduce, tmp_
     smoke run's, whose figures are not inline); a headless Chromium renders a page, figures included."""
     if BROWSER is None:
         pytest.skip("no Chromium here (.ci/run installs Debian's)")
-    notebooks = COMMITTED / "notebooks" if NOTEBOOKS else smoke_reproduce / "smoke" / "notebooks"
+    committed = sorted((OUTPUTS / "quick" / "notebooks").glob("*.ipynb"))
+    notebooks = OUTPUTS / "quick" / "notebooks" if committed else smoke_reproduce / "smoke" / "notebooks"
     assert {p.name for p in notebooks.glob("*.ipynb")} >= {"00_theory.ipynb", "03_breakout.ipynb"}
     index = publish.build_site(notebooks, tmp_path / "site")
     page = tmp_path / "site" / "03_breakout.html"
@@ -90,4 +101,4 @@ def test_the_site_of_executed_notebooks_opens_in_a_browser(smoke_reproduce, tmp_
     assert shot.exists() and shot.stat().st_size > 20_000  # a rendered page, not a blank one
     dom = run("--dump-dom", page.as_uri()).stdout
     assert "Atari Breakout" in dom
-    assert dom.count("data:image/png;base64") >= (4 if NOTEBOOKS else 1)  # the notebook's figures
+    assert dom.count("data:image/png;base64") >= (4 if committed else 1)  # the notebook's figures

@@ -67,6 +67,40 @@ def test_blocks_cover_every_run_of_every_learner_once():
     assert len(blocks) == 4 * (1 + 1 + 1 + 6)
 
 
+def test_a_job_too_long_for_a_sitting_is_cut_into_smaller_blocks():
+    tasks = build_tasks("paper", ["02_planning"], ["LunarLander-v3"])
+    blocks = [t.parameters for t in tasks if t.kind == "block"]
+    assert {p["runs"] for p in blocks} == {5}
+    covered = [
+        (p["critics"][0], tuple(p["horizons"]), r)
+        for p in blocks
+        for r in range(p["first_run"], p["first_run"] + p["runs"])
+    ]
+    assert len(covered) == len(set(covered)) == 50 * (1 + 1 + 1 + 6)
+    merge = tasks[-1]
+    assert merge.kind == "merge" and set(merge.deps) == {t.name for t in tasks if t.kind == "block"}
+    assert sweep.runs_per_task_of("02_planning", "Acrobot-v1", "one_step-n1_2") == 25
+    assert sweep.runs_per_task_of("01_accuracy", "LunarLander-v3", "delta") == 5
+    assert sweep.runs_per_task_of("03_breakout", "", "") == sweep.DEFAULT_RUNS_PER_TASK
+
+
+def test_a_population_of_its_own_size_keeps_the_others_split(monkeypatch):
+    """A (notebook, job, learner) entry cuts only that learner's population; --runs-per-task sets all."""
+    monkeypatch.setitem(sweep.RUNS_PER_TASK, ("02_planning", "Acrobot-v1", "one_step"), 10)
+    tasks = build_tasks("paper", ["02_planning"], ["Acrobot-v1"])
+    sizes = {(t.parameters["critics"][0], t.parameters["runs"]) for t in tasks if t.kind == "block"}
+    assert sizes == {("one_step", 10), ("model_free", 25), ("model_free_nstep", 25), ("multi_step", 25)}
+    covered = [
+        (t.parameters["critics"][0], tuple(t.parameters["horizons"]), r)
+        for t in tasks
+        if t.kind == "block"
+        for r in range(t.parameters["first_run"], t.parameters["first_run"] + t.parameters["runs"])
+    ]
+    assert len(covered) == len(set(covered)) == 50 * (1 + 1 + 1 + 6)
+    everyone = build_tasks("paper", ["02_planning"], ["Acrobot-v1"], runs_per_task=25)
+    assert {t.parameters["runs"] for t in everyone if t.kind == "block"} == {25}
+
+
 @pytest.mark.parametrize("notebook", ["01_accuracy", "02_planning", "05_beyond"])
 def test_block_split_merge_equals_one_process(notebook, smoke_sweep, accuracy_run, planning_run, beyond_run):
     base, tasks, result = smoke_sweep
@@ -82,8 +116,12 @@ def test_block_split_merge_equals_one_process(notebook, smoke_sweep, accuracy_ru
     for t in blocks:  # each block in its own folder, packed: its raw tables compressed, their parameters
         packed = {f"{w}{suffix}" for w in t.tables for suffix in (sweep.PACKED, ".meta.json")}
         assert {p.name for p in task_dir(base, t.name).iterdir()} == packed | {"task.json"}
-    status = pd.read_csv(base / "sweep" / "tasks.csv")
-    assert set(status["status"]) == {"done"} and status["seconds"].gt(0).all()
+    status = pd.read_csv(base / "sweep" / "tasks.csv").set_index("name")
+    ours = status.loc[[t.name for t in tasks]]
+    assert set(ours["status"]) == {"done"} and ours["seconds"].gt(0).all()
+    # the rest of the preset, as found on disk: tasks.csv says what of the whole preset is left
+    rest = status.drop(index=[t.name for t in tasks])
+    assert set(rest["notebook"]) >= {"00_theory", "03_breakout"} and set(rest["status"]) == {"to do"}
     assert "sweep finished" in (base / "sweep" / "sweep.log").read_text()
 
 
@@ -326,7 +364,12 @@ def test_a_build_label_is_not_a_version_and_a_release_is():
 
 
 PAPER = repo_root() / "outputs" / "paper"
-PAPER_TASKS = sorted((PAPER / "sweep" / "tasks").glob("[!.]*/task.json"))
+# The committed paper tasks: its blocks (a merge's or whole task's folder is never committed, see .gitignore).
+PAPER_TASKS = [
+    p
+    for p in sorted((PAPER / "sweep" / "tasks").glob("[!.]*/task.json"))
+    if json.loads(p.read_text())["task"]["kind"] == "block"
+]
 PAPER_BUDGET_MB = 150  # the committed paper preset, stated before its sweep ran (docs/sweep.md)
 
 

@@ -1,5 +1,5 @@
 """Command line: `paperlib list`, `paperlib reproduce` (the notebooks in order under papermill), `paperlib sweep`
-(a preset as tasks on Dask), tuning sweeps."""
+(a preset as tasks on Dask), `paperlib headlines` (the README's), tuning sweeps."""
 
 from __future__ import annotations
 
@@ -11,7 +11,16 @@ from pathlib import Path
 from typing import Sequence
 
 from .. import __version__
-from ..config import CONTROL_ENV_IDS, DEVICES, PRESETS, ParameterError, default_preset, output_root, results_dir
+from ..config import (
+    CONTROL_ENV_IDS,
+    DEVICES,
+    PRESETS,
+    ParameterError,
+    default_preset,
+    output_root,
+    repo_root,
+    results_dir,
+)
 from ..control.planning import CRITICS
 from ..control.tuning import PROTOCOLS, REWARD_CHECK_LRS, REWARD_CHECK_RUNS
 from . import sweep
@@ -84,6 +93,18 @@ def cmd_site(args: argparse.Namespace) -> int:
         )
     index = build_site(notebooks, Path(args.site))
     print(f"paperlib: the site of {notebooks} is at {index}")
+    return 0
+
+
+def cmd_headlines(args: argparse.Namespace) -> int:
+    """The README's headline lines of the quick and the paper preset, written from their outputs."""
+    from ..evidence import progress
+    from ..util.results import atomic_write
+
+    readme = Path(args.readme)
+    text = progress.with_readme_lines(readme.read_text(), Path(args.outputs))
+    atomic_write(readme, lambda tmp: tmp.write_text(text))
+    print(f"written: the headlines of {readme}")
     return 0
 
 
@@ -317,6 +338,14 @@ def build_parser() -> argparse.ArgumentParser:
     p_site.add_argument("--output-dir", help="root of the results (default: outputs/)")
     p_site.add_argument("--site", default="site", help="where the site goes (default: %(default)s)")
     p_site.set_defaults(func=cmd_site)
+    p_head = sub.add_parser(
+        "headlines", help="rewrite the README's headlines of the quick and paper presets from their outputs"
+    )
+    p_head.add_argument("--readme", default=str(repo_root() / "README.md"), help="default: the checkout's README.md")
+    p_head.add_argument(
+        "--outputs", default=str(repo_root() / "outputs"), help="the committed outputs (default: the checkout's)"
+    )
+    p_head.set_defaults(func=cmd_headlines)
     p_sw = sub.add_parser(
         "sweep",
         help="a preset cut into tasks (blocks of runs of one population each) on Dask; resumable",
@@ -333,8 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--runs-per-task",
         type=_positive,
         default=None,
-        help=f"runs in one block task (default: {sweep.RUNS_PER_TASK} for those notebooks, "
-        f"{sweep.DEFAULT_RUNS_PER_TASK} for the others; a sweep resumes with the split it began with)",
+        help="runs in one block task, for every population (default: each population's own, "
+        "sweep.RUNS_PER_TASK, docs/sweep.md; a sweep resumes with the split it began with)",
     )
     p_sw.add_argument("--output-dir", help="root of the results (default: outputs/)")
     p_sw.add_argument(

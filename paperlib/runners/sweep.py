@@ -31,7 +31,7 @@ from typing import Any, Iterator, Mapping, Sequence
 
 import pandas as pd
 
-from ..config import CONTROL_ENV_IDS, NotebookSpec, Param, repo_root
+from ..config import CONTROL_ENV_IDS, Block, NotebookSpec, Param, repo_root
 from ..util.results import meta_path, read_meta, save_csv, write_json
 from .execution import one_thread, preset_jobs, run_notebook, specs_by_name
 
@@ -41,7 +41,19 @@ DEFAULT_RUNS_PER_TASK = 10
 # --runs 10 25 50, docs/sweep.md): a planning population's cost per run falls by a fifth from 10 runs
 # to 25 (the one-step model, Cart Pole) and little more at 50, while an accuracy population's does not
 # fall at all; 25, not 50, halves the longest tasks (a task stopped before its end is run again whole).
-RUNS_PER_TASK = {"02_planning": 25}
+#
+# Keys are (notebook,), (notebook, job) or (notebook, job, learner): the most specific one wins. Lunar
+# Lander's jobs run 1000 episodes (the others 300), so its blocks are cut smaller, lest one outlast a
+# sitting (a task stopped before its end is lost): its multi-step n = 10 population was estimated at
+# 2.4 h at 25 runs and 01's block at 1.9 h at 10 (`--dry-run`, 2026-12-17), and the Cart Pole blocks
+# took up to 1.4x their estimates. Its one-step critic takes the same size: on Cart Pole that
+# population (six horizons of 25 runs) took 2,899-2,934 s, 1.15x the multi-step n = 10 population
+# (2,531-2,544 s), not the 3.1x of the estimate's work model.
+RUNS_PER_TASK: dict[tuple[str, ...], int] = {
+    ("02_planning",): 25,
+    ("02_planning", "LunarLander-v3"): 5,
+    ("01_accuracy", "LunarLander-v3"): 5,
+}
 DEFAULT_RETRIES = 2
 CONNECT_TIMEOUT_S = 5
 # Measured on the 2-core machine: a smoke-size notebook run takes 8-10 s, most of it the kernel's start
@@ -94,8 +106,8 @@ def build_tasks(
 ) -> list[Task]:
     """The task graph of a preset: for each job of each notebook (``NotebookSpec.jobs``), its blocks
     and their merge, or the job whole; the report (04) last, after everything else of the sweep.
-    ``runs_per_task`` (None: each notebook's own, ``RUNS_PER_TASK``, else ``DEFAULT_RUNS_PER_TASK``)
-    is part of every block's name: a sweep resumes with the split it began with.
+    ``runs_per_task`` (None: each population's own, ``runs_per_task_of``) is part of every block's
+    name: a sweep resumes with the split it began with.
     ``device`` (None: the presets') goes to every notebook that takes one; 'cuda' is checked where
     the tasks are built (``preset_jobs``), 'auto' is resolved by each task, on its worker."""
     if runs_per_task is not None:
@@ -113,8 +125,7 @@ def build_tasks(
             if spec.name == "04_report":
                 report = Task(spec.name, preset, subdir, "whole", job)
                 continue
-            size = runs_per_task or RUNS_PER_TASK.get(spec.name, DEFAULT_RUNS_PER_TASK)
-            final = _job_tasks(spec, preset, subdir, job, size)
+            final = _job_tasks(spec, preset, subdir, job, runs_per_task)
             tasks += final
             finals.append(final[-1].name)
     if report is not None:
@@ -122,14 +133,32 @@ def build_tasks(
     return tasks
 
 
-def _job_tasks(spec: NotebookSpec, preset: str, subdir: str, job: dict, runs_per_task: int) -> list[Task]:
+def runs_per_task_of(notebook: str, job: str, population: str) -> int:
+    """Runs in one block of ``population`` (a block's label without its runs): ``RUNS_PER_TASK``'s most
+    specific entry for it, else ``DEFAULT_RUNS_PER_TASK``."""
+    learner = population.split("-")[0]  # 02's critic, 01's target
+    for key in ((notebook, job, learner), (notebook, job), (notebook,)):
+        if key in RUNS_PER_TASK:
+            return RUNS_PER_TASK[key]
+    return DEFAULT_RUNS_PER_TASK
+
+
+def _job_tasks(spec: NotebookSpec, preset: str, subdir: str, job: dict, runs_per_task: int | None) -> list[Task]:
     if spec.blocks is None:
         return [Task(spec.name, preset, subdir, "whole", job)]
     resolved = spec.resolve({**job, "preset": preset, "output_dir": "unused"})
-    blocks = [
-        Task(spec.name, preset, subdir, "block", {**job, **b.parameters}, dict(b.tables), label=b.label, work=b.work)
-        for b in spec.blocks(resolved, runs_per_task)
-    ]
+    split: dict[int, Sequence[Block]] = {}  # runs per block -> the job's blocks cut so
+    blocks = []
+    for population in dict.fromkeys(_unruns(b.label) for b in spec.blocks(resolved, DEFAULT_RUNS_PER_TASK)):
+        size = runs_per_task or runs_per_task_of(spec.name, subdir, population)
+        cut = split.setdefault(size, spec.blocks(resolved, size))
+        blocks += [
+            Task(
+                spec.name, preset, subdir, "block", {**job, **b.parameters}, dict(b.tables), label=b.label, work=b.work
+            )
+            for b in cut
+            if _unruns(b.label) == population
+        ]
     merge = Task(spec.name, preset, subdir, "merge", {**job, "from_sweep": True}, deps=tuple(t.name for t in blocks))
     return [*blocks, merge]
 
@@ -399,7 +428,12 @@ def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
 
 def _population(task: Task) -> tuple[str, ...]:
     """What a block's runs belong to: its notebook, preset, job and label without its runs."""
-    return (task.notebook, task.preset, task.job, re.sub(r"-?runs\d+-\d+$", "", task.label))
+    return (task.notebook, task.preset, task.job, _unruns(task.label))
+
+
+def _unruns(label: str) -> str:
+    """A block's label without its runs: its population's ("" for a notebook of one population)."""
+    return re.sub(r"-?runs\d+-\d+$", "", label)
 
 
 def _job_blocks(task: Task, preset: str) -> list[Task]:
@@ -535,7 +569,8 @@ def run_sweep(
     A failed task (its notebook raised, or its worker was lost) is tried again up to ``retries``
     times, then reported with its error notebook; the tasks that read it are skipped, the others go
     on. Progress goes to a bar and to ``<base>/sweep/sweep.log``; the task table with each task's
-    status and seconds to ``<base>/sweep/tasks.csv``, rewritten as tasks finish. With ``hours``, a
+    status and seconds to ``<base>/sweep/tasks.csv``, rewritten as tasks finish, with the rest of the
+    preset's tasks as found on disk (``preset_status``). With ``hours``, a
     task starts only when a worker is free and its estimate (``estimate_seconds``) ends it within
     ``hours`` of the sweep's start; the others are left ``deferred``, for a later sweep, so a sweep
     cut into sittings (or batch jobs of a fixed walltime) loses no task half run.
@@ -614,7 +649,8 @@ def run_sweep(
                 skip_readers(t.name)
 
     bar = tqdm(total=len(tasks), initial=len(done), desc="sweep", unit="task", disable=not progress, mininterval=2.0)
-    _write_status(base, tasks, done, failed, skipped, seconds, attempts)
+    others = preset_status(tasks, base)
+    _write_status(base, tasks, done, failed, skipped, seconds, attempts, others)
     with _interrupts_as_keyboard_interrupt():
         try:
             fill()
@@ -641,7 +677,7 @@ def run_sweep(
                         failed[name] = error
                         skip_readers(name)
                 fill()
-                _write_status(base, tasks, done, failed, skipped, seconds, attempts)
+                _write_status(base, tasks, done, failed, skipped, seconds, attempts, others)
                 bar.n = len(done) + len(failed) + len(skipped)
                 if progress:
                     bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=True)
@@ -652,7 +688,7 @@ def run_sweep(
             raise
         finally:
             bar.close()
-            _write_status(base, tasks, done, failed, skipped, seconds, attempts)
+            _write_status(base, tasks, done, failed, skipped, seconds, attempts, others)
     deferred: dict[str, str] = {}
     for t in tasks:
         if t.name in done or t.name in failed or t.name in skipped:
@@ -699,7 +735,7 @@ def _describe(err: BaseException | None) -> str:
     return f"{type(err).__name__}: {err}"  # e.g. KilledWorker: the worker running it was lost
 
 
-def _write_status(base, tasks, done, failed, skipped, seconds, attempts) -> None:
+def _write_status(base, tasks, done, failed, skipped, seconds, attempts, others: pd.DataFrame) -> None:
     table = task_table(tasks, base).drop(columns=["status"])
     table["status"] = [
         "done" if t.name in done else "failed" if t.name in failed else "skipped" if t.name in skipped else "to do"
@@ -707,7 +743,23 @@ def _write_status(base, tasks, done, failed, skipped, seconds, attempts) -> None
     ]
     table["seconds"] = measured_seconds(tasks, base).fillna(pd.Series(seconds, dtype=float)).to_numpy()
     table["attempts"] = [attempts.get(t.name, 0) for t in tasks]
-    save_csv(table, sweep_dir(base) / "tasks.csv")
+    save_csv(pd.concat([table, others], ignore_index=True), sweep_dir(base) / "tasks.csv")
+
+
+def preset_status(tasks: Sequence[Task], base: Path) -> pd.DataFrame:
+    """The tasks of ``tasks``' preset that belong to none of their jobs, as tasks.csv lists them (status
+    and seconds as found under ``base``): a sweep of some notebooks or domains writes the whole
+    preset's table, so that tasks.csv always says what of the preset is done and what is not."""
+    if not tasks:
+        return pd.DataFrame()
+    jobs = {(t.notebook, t.job) for t in tasks}
+    others = [t for t in build_tasks(tasks[0].preset) if (t.notebook, t.job) not in jobs]
+    if not others:
+        return pd.DataFrame()
+    table = task_table(others, base)
+    table["seconds"] = measured_seconds(others, base).to_numpy()
+    table["attempts"] = 0
+    return table
 
 
 def _logger(base: Path) -> logging.Logger:

@@ -1,0 +1,119 @@
+"""What a preset has computed: its notebooks' summaries by domain and its sweep's tasks, for REPORT.md and README."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from ..config import CONTROL_ENV_IDS
+from ..util.results import atomic_write
+from . import report
+
+# The notebooks that write their summaries once per control domain, each in its domain's subfolder.
+DOMAIN_NOTEBOOKS = ("01_accuracy", "02_planning", "05_beyond")
+SWEEP_TABLE = Path("sweep") / "tasks.csv"  # `paperlib sweep`'s status of every task of a preset
+# The notebooks `paperlib sweep` computes at the paper preset, whose paper-scale lines the README gives.
+PAPER_SCALE = ("01_accuracy", "02_planning")
+SECTION = "## What this preset has computed"
+PAPER_BEGIN, PAPER_END = "<!-- paper-headlines:begin -->", "<!-- paper-headlines:end -->"
+
+
+def completeness(base: Path) -> pd.DataFrame:
+    """One row per notebook and domain: whether its summaries are written under ``base``
+    (outputs/<preset>/); where `paperlib sweep` computed the preset (``base``/sweep/tasks.csv), also
+    that job's tasks done, its tasks in all, and the core-hours its finished tasks took (each task's
+    own seconds on its worker)."""
+    rows = []
+    for notebook, tables in report.SUMMARIES.items():
+        first = next(iter(tables.values()))  # the table every run of the notebook writes
+        for domain in CONTROL_ENV_IDS if notebook in DOMAIN_NOTEBOOKS else ("",):
+            written = (Path(base) / notebook / domain / first).exists()
+            rows.append({"notebook": notebook, "domain": domain, "summaries": "written" if written else "missing"})
+    out = pd.DataFrame(rows)
+    path = Path(base) / SWEEP_TABLE
+    if path.exists():
+        tasks = pd.read_csv(path, keep_default_na=False, na_values=[""])
+        tasks["job"] = tasks["job"].fillna("")
+        jobs = tasks.groupby(["notebook", "job"], sort=False)
+        sweep = pd.DataFrame(
+            {
+                "tasks done": jobs["status"].agg(lambda s: float((s == "done").sum())),
+                "tasks": jobs.size().astype(float),
+                "core-hours": jobs["seconds"].sum() / 3600,
+            }
+        )
+        out = out.merge(sweep.rename_axis(["notebook", "domain"]).reset_index(), on=["notebook", "domain"], how="left")
+    return out
+
+
+def missing_domains(done: pd.DataFrame) -> dict[str, list[str]]:
+    """notebook -> the domains whose summaries are missing, for the notebooks that wrote some (``completeness``)."""
+    out = {}
+    for notebook, rows in done.groupby("notebook", sort=False):
+        absent = rows.loc[rows["summaries"] == "missing", "domain"].tolist()
+        if absent and len(absent) < len(rows):
+            out[notebook] = absent
+    return out
+
+
+def section_markdown(done: pd.DataFrame) -> str:
+    """REPORT.md's account of what is missing: a sentence if nothing is, else the ``completeness``
+    table, with the domains a notebook has results for but not all of named."""
+    if (done["summaries"] == "written").all() and "tasks" not in done:
+        return f"{SECTION}\n\nEvery notebook's summaries are written, for every domain."
+    partial = "".join(
+        f" **{notebook}** has no results yet for {', '.join(report._DOMAIN.get(d, d) for d in absent)}: its "
+        "headline and claims speak only of the others."
+        for notebook, absent in missing_domains(done).items()
+    )
+    sweep = "; the sweep's tasks done, of all, and the core-hours they took, from `sweep/tasks.csv`" * ("tasks" in done)
+    return (
+        f"{SECTION}\n\nEach notebook's summaries by domain (*missing*: its claims and figures are not in this report "
+        f"yet){sweep}.{partial}\n\n{report._md_table(done)}"
+    )
+
+
+def write_report(base: str | Path, preset: str) -> tuple[pd.DataFrame, Path]:
+    """``report.write_report`` (claims.csv and REPORT.md under ``base``), REPORT.md with the account of
+    what the preset has computed after its headlines (``section_markdown``), written atomically."""
+    table, path = report.write_report(base, preset)
+    text = path.read_text()
+    head, claims_part = text.split("\n\n## Claims\n\n", 1)
+    text = f"{head}\n\n{section_markdown(completeness(Path(base)))}\n\n## Claims\n\n{claims_part}"
+    return table, atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def paper_scale_markdown(table: pd.DataFrame, done: pd.DataFrame) -> str:
+    """The README's paper-preset lines: a notebook's headline once its summaries are written for every
+    domain, else how much of its sweep is done (``table``, ``done``: the claims and ``completeness``
+    of outputs/paper/)."""
+    lines = []
+    text = report.headlines(table)
+    for notebook in PAPER_SCALE:
+        rows = done[done["notebook"] == notebook]
+        if (rows["summaries"] == "written").all():
+            lines.append(f"- **{notebook}** (paper preset): {text[notebook]}")
+            continue
+        written = [report._DOMAIN.get(d, d) for d in rows.loc[rows["summaries"] == "written", "domain"]]
+        progress = (
+            f"{rows['tasks done'].sum():.0f} of {rows['tasks'].sum():.0f} tasks done, "
+            f"{rows['core-hours'].sum():.1f} core-hours so far"
+            if "tasks" in rows and rows["tasks"].notna().any()
+            else "no sweep of it yet"
+        )
+        where = f"; results for {', '.join(written)} in outputs/paper/REPORT.md" if written else ""
+        lines.append(f"- **{notebook}** (paper preset): not complete: {progress}{where}.")
+    return "\n".join(lines)
+
+
+def with_readme_lines(readme: str, outputs: Path) -> str:
+    """``readme`` with its quick-preset headlines and its paper-preset lines written from ``outputs``
+    (outputs/: each preset's summaries, claims recomputed from them)."""
+    quick = report.claims_table(report.load_summaries(Path(outputs) / "quick"))
+    readme = report.with_readme_headlines(readme, quick)
+    paper = Path(outputs) / "paper"
+    text = paper_scale_markdown(report.claims_table(report.load_summaries(paper)), completeness(paper))
+    head, rest = readme.split(PAPER_BEGIN, 1)
+    _, tail = rest.split(PAPER_END, 1)
+    return f"{head}{PAPER_BEGIN}\n{text}\n{PAPER_END}{tail}"
