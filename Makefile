@@ -33,7 +33,8 @@ test: lint
 		--nbval-lax --nbval-current-env -p no:randomly -q
 
 # Outside `make test` (minutes): the committed paper-preset blocks merged again in a scratch folder; every
-# table committed under outputs/paper/01_accuracy and 02_planning must come out byte for byte.
+# table committed under outputs/paper/01_accuracy and 02_planning must come out byte for byte (the jobs
+# whose blocks are all finished; the others are listed as not checked).
 paper-check: $(STAMP)
 	$(BIN)/python -m paperlib.runners.remerge --preset paper --only 01_accuracy 02_planning
 

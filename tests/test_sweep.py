@@ -213,6 +213,13 @@ def test_the_paper_check_merges_again_and_finds_a_changed_table(smoke_sweep, das
     same = remerge(tasks, base, tables, dask_client)
     assert [t for t, equal in same.items() if not equal] == [changed] and len(same) == len(tables)
     assert changed.read_text().count("CartPole-v0") == 1  # the check writes nothing under base
+    from paperlib.runners.remerge import finished_jobs  # a job with a block not finished is left out
+
+    block = next(t for t in tasks if t.kind == "block" and t.notebook == "02_planning")
+    shutil.rmtree(task_dir(base, block.name))
+    kept, waiting = finished_jobs(tasks, base)
+    assert waiting == {"02_planning CartPole-v1": 1} and kept
+    assert all(t.notebook != "02_planning" for t in kept)
 
 
 def test_a_block_is_estimated_from_the_finished_blocks_of_its_population(tmp_path):

@@ -23,6 +23,18 @@ def committed_tables(base: Path, notebooks: Sequence[str]) -> list[Path]:
     return sorted(root / p for p in listed.stdout.splitlines() if p.endswith(".csv"))
 
 
+def finished_jobs(tasks: Sequence[Task], base: Path) -> tuple[list[Task], dict[str, int]]:
+    """The blocks and merges of the jobs whose every block is finished under ``base``, and for each
+    other job ("<notebook> <job>") how many of its blocks are not."""
+    left: dict[tuple[str, str], int] = {}
+    for t in tasks:
+        left.setdefault((t.notebook, t.job), 0)
+        if t.kind == "block" and not is_done(base, t):
+            left[(t.notebook, t.job)] += 1
+    keep = [t for t in tasks if left[(t.notebook, t.job)] == 0]
+    return keep, {f"{nb} {job}": n for (nb, job), n in left.items() if n}
+
+
 def remerge(tasks: Sequence[Task], base: Path, tables: Sequence[Path], client: Any) -> dict[Path, bool]:
     """Run the merges of ``tasks`` again in a scratch copy of ``base``'s packed blocks and say, for each
     of ``tables`` (files under ``base``), whether the merge wrote the same bytes."""
@@ -47,10 +59,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
     base = repo_root() / "outputs" / args.preset
-    tasks = [t for t in build_tasks(args.preset, args.only) if t.kind in ("block", "merge")]
-    tables = committed_tables(base, args.only)
+    tasks, waiting = finished_jobs(
+        [t for t in build_tasks(args.preset, args.only) if t.kind in ("block", "merge")], base
+    )
+    for job, left in waiting.items():
+        print(f"paperlib: not checked: {job}, {left} blocks not finished")
+    folders = {(t.notebook, t.job) for t in tasks}
+    tables = [t for t in committed_tables(base, args.only) if tuple(t.relative_to(base).parts[:2]) in folders]
     if not tables:
-        print(f"paperlib: no committed tables under {base} for {args.only}", file=sys.stderr)
+        print(f"paperlib: no committed tables of a finished job under {base} for {args.only}", file=sys.stderr)
         return 1
     client, cluster = connect(None, args.workers)
     try:
