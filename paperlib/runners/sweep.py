@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
+import numpy as np
 import pandas as pd
 
 from ..config import CONTROL_ENV_IDS, Block, NotebookSpec, Param, repo_root
@@ -387,7 +388,8 @@ def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
     whose population has finished blocks among ``tasks``: their time scaled by its work (runs ×
     episodes × horizons) against theirs; else its job's time recorded by `paperlib reproduce` in
     ``base``/timings.csv, or at the quick preset (the committed outputs/quick/timings.csv), scaled by
-    the work of the task against that job's; a merge task: MERGE_SECONDS. NaN where nothing is known."""
+    the work of the task against that job's and calibrated by the finished blocks of other
+    populations (``_calibration``); a merge task: MERGE_SECONDS. NaN where nothing is known."""
     from ..evidence.report import timings
 
     recorded = {}
@@ -403,6 +405,21 @@ def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
             seconds_work = siblings.setdefault(_population(t), [0.0, 0.0])
             seconds_work[0] += finished[t.name]
             seconds_work[1] += t.work
+
+    def from_recorded(task: Task) -> float:
+        if (task.notebook, task.job) not in recorded:
+            return float("nan")
+        preset, seconds = recorded[(task.notebook, task.job)]
+        if task.kind == "whole":
+            return seconds if preset == task.preset else float("nan")
+        key = (task.notebook, task.job, preset)
+        if key not in work_of:
+            work_of[key] = sum(t.work for t in _job_blocks(task, preset))
+        return TASK_OVERHEAD_S + seconds * task.work / work_of[key]
+
+    ratio = _calibration(
+        [(t, finished[t.name] / from_recorded(t)) for t in tasks if t.kind == "block" and not pd.isna(finished[t.name])]
+    )
     out = []
     for task in tasks:
         if not pd.isna(finished[task.name]):
@@ -412,18 +429,41 @@ def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
             out.append(seconds * task.work / work)
         elif task.kind == "merge":
             out.append(MERGE_SECONDS)
-        elif (task.notebook, task.job) not in recorded:
-            out.append(float("nan"))
         else:
-            preset, seconds = recorded[(task.notebook, task.job)]
-            if task.kind == "whole":
-                out.append(seconds if preset == task.preset else float("nan"))
-                continue
-            key = (task.notebook, task.job, preset)
-            if key not in work_of:
-                work_of[key] = sum(t.work for t in _job_blocks(task, preset))
-            out.append(TASK_OVERHEAD_S + seconds * task.work / work_of[key])
+            out.append(from_recorded(task) * (ratio(task) if task.kind == "block" else 1.0))
     return pd.Series(out, index=[t.name for t in tasks], dtype=float)
+
+
+def _calibration(measured: Sequence[tuple[Task, float]], shrink: float = 1e-3):
+    """How far the recorded times' estimate is off for a block, learned from finished blocks' ratios
+    of measured to estimated seconds: log ratio = μ + (its domain's term) + (its population's term),
+    one term per job and per population label (the same critic and horizons on any domain), each
+    fitted by ridge least squares shrunk towards 0 (``shrink``). A block whose domain and population
+    both have finished blocks elsewhere gets both terms, one whose domain or population has none gets
+    the other and μ; with nothing finished the ratio is 1. The times recorded at the quick preset
+    misjudge the paper preset's by population (the paper's Cart Pole one-step blocks took 0.53× their
+    estimate, its multi-step blocks 1.4×) and by domain (Acrobot's episodes shorten as it learns,
+    Cart Pole's lengthen), so both are needed to carry one domain's measurements to another."""
+    rows = [(t, r) for t, r in measured if np.isfinite(r) and r > 0]
+    if not rows:
+        return lambda task: 1.0
+    jobs = sorted({(t.notebook, t.job) for t, _ in rows})
+    labels = sorted({(t.notebook, _unruns(t.label)) for t, _ in rows})
+    columns = {key: 1 + i for i, key in enumerate(jobs + labels)}
+
+    def design(task: Task) -> np.ndarray:
+        x = np.zeros(1 + len(columns))
+        x[0] = 1.0
+        for key in ((task.notebook, task.job), (task.notebook, _unruns(task.label))):
+            if key in columns:
+                x[columns[key]] = 1.0
+        return x
+
+    x = np.stack([design(t) for t, _ in rows])
+    y = np.log([r for _, r in rows])
+    penalty = np.diag([0.0] + [shrink] * len(columns))  # μ free, the terms shrunk towards 0
+    beta = np.linalg.solve(x.T @ x + penalty, x.T @ y)
+    return lambda task: float(np.exp(design(task) @ beta))
 
 
 def _population(task: Task) -> tuple[str, ...]:
