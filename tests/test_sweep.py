@@ -307,6 +307,12 @@ def test_dry_run_prints_the_task_table_and_runs_nothing(tmp_path, capsys):
     assert "core-hours" in out and not (tmp_path / "paper").exists()
 
 
+def test_the_local_workers_keep_tensors_above_128_kib_on_the_heap(dask_client):
+    # Without it, Dask's MALLOC_TRIM_THRESHOLD_ leaves every tensor above 128 KiB to mmap and page faults.
+    seen = dask_client.run(os.environ.get, sweep.MMAP_THRESHOLD)
+    assert len(seen) == 2 and set(seen.values()) == {str(32 * 2**20)}
+
+
 def test_a_task_whose_worker_is_lost_runs_again(dask_client, tmp_path):
     import threading
 
