@@ -309,8 +309,8 @@ def test_dry_run_prints_the_task_table_and_runs_nothing(tmp_path, capsys):
 
 def test_the_local_workers_keep_tensors_above_128_kib_on_the_heap(dask_client):
     # Without it, Dask's MALLOC_TRIM_THRESHOLD_ leaves every tensor above 128 KiB to mmap and page faults.
-    seen = dask_client.run(os.environ.get, sweep.MMAP_THRESHOLD)
-    assert len(seen) == 2 and set(seen.values()) == {str(32 * 2**20)}
+    seen = dask_client.run(lambda: {name: os.environ.get(name) for name in sweep.WORKER_ENV})
+    assert len(seen) == 2 and all(env == {"MALLOC_MMAP_THRESHOLD_": str(32 * 2**20)} for env in seen.values())
 
 
 def test_a_task_whose_worker_is_lost_runs_again(dask_client, tmp_path):

@@ -57,8 +57,8 @@ RUNS_PER_TASK: dict[tuple[str, ...], int] = {
 }
 DEFAULT_RETRIES = 2
 CONNECT_TIMEOUT_S = 5
-# The environment variable of glibc malloc that connect() sets for its workers (see there).
-MMAP_THRESHOLD = "MALLOC_MMAP_THRESHOLD_"
+# What connect() adds to the environment of the workers it starts (see there): glibc's mmap threshold.
+WORKER_ENV = {"MALLOC_MMAP_THRESHOLD_": str(32 * 2**20)}
 # Measured on the 2-core machine: a smoke-size notebook run takes 8-10 s, most of it the kernel's start
 # and imports; every task pays it. A merge task's notebook reads tables instead of running: ~20 s.
 TASK_OVERHEAD_S = 8.0
@@ -572,12 +572,12 @@ def connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
 
         # Each worker process took 6% of a core beside its notebook's kernel on the 2-core machine (ps,
         # 2026-12-17); its statistical profiler, sampling every 10 ms, serves nothing a sweep reads.
-        dask.config.set({"distributed.worker.profile.enabled": False})
         # Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536, and setting it freezes glibc's
         # mmap threshold at 128 KiB: every larger tensor was mapped and unmapped, and 01_accuracy's
         # paper blocks spent 45% of their time in page faults (a Lunar Lander block 2.4x slower,
         # docs/sweep.md). Pinned at glibc's 32 MiB ceiling, such tensors reuse the heap; no number changes.
-        dask.config.set({f"distributed.nanny.pre-spawn-environ.{MMAP_THRESHOLD}": str(32 * 2**20)})
+        env = {f"distributed.nanny.pre-spawn-environ.{name}": value for name, value in WORKER_ENV.items()}
+        dask.config.set({"distributed.worker.profile.enabled": False, **env})
         cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
