@@ -151,6 +151,33 @@ def test_a_sweep_killed_and_started_again_equals_an_uninterrupted_one(smoke_swee
     assert not list((base / "sweep" / "tasks").glob(".*"))  # no interrupted attempt left behind
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the dropped exception, on purpose
+def test_a_signal_whose_exception_python_ignores_still_stops_the_sweep():
+    """A SIGTERM that lands in a garbage-collector callback or a ``__del__`` (its exception is printed
+    and dropped: it once let a stopped sweep run to its end) is raised again by the loop's check."""
+
+    class Finalised:
+        def __init__(self, interrupts):
+            self.interrupts = interrupts
+
+        def __del__(self):
+            self.interrupts.handle(signal.SIGTERM, None)
+
+    before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    with sweep._interrupts_as_keyboard_interrupt() as interrupts:
+        interrupts.check()  # nothing received: no exception
+        finalised = Finalised(interrupts)
+        del finalised  # the handler raises inside __del__, and Python prints and drops the exception
+        with pytest.raises(sweep._Terminate):
+            interrupts.check()
+    with sweep._interrupts_as_keyboard_interrupt() as interrupts:
+        with pytest.raises(KeyboardInterrupt) as raised:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(5)
+        assert not isinstance(raised.value, sweep._Terminate)
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
+
+
 def git_ignored(paths: list[str]) -> dict[str, bool]:
     """Whether the checkout's .gitignore leaves each path (relative to the repository) out of a commit."""
     out = subprocess.run(

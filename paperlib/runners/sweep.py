@@ -698,10 +698,11 @@ def run_sweep(
     bar = tqdm(total=len(tasks), initial=len(done), desc="sweep", unit="task", disable=not progress, mininterval=2.0)
     others = preset_status(tasks, base)
     _write_status(base, tasks, done, failed, skipped, seconds, attempts, others)
-    with _interrupts_as_keyboard_interrupt():
+    with _interrupts_as_keyboard_interrupt() as interrupts:
         try:
             fill()
             while running:
+                interrupts.check()
                 batch = futures.next_batch(block=False)
                 if not batch:
                     if progress:  # asking the scheduler what runs costs it work: only for a bar that shows it
@@ -728,6 +729,7 @@ def run_sweep(
                 bar.n = len(done) + len(failed) + len(skipped)
                 if progress:
                     bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=True)
+            interrupts.check()
         except KeyboardInterrupt:
             log.info("interrupted with %d tasks running; finished tasks are kept, a rerun resumes", len(running))
             for future in running:
@@ -826,18 +828,38 @@ class _Terminate(KeyboardInterrupt):
     """SIGTERM, handled as Ctrl-C: the sweep stops its tasks and closes its cluster."""
 
 
+class _Interrupts:
+    """Ctrl-C and SIGTERM as ``KeyboardInterrupt``, remembered as well as raised.
+
+    Python ignores an exception raised in a garbage-collector callback or a ``__del__`` (Dask's
+    ``GCDiagnosis`` is one), so a signal that lands there would be lost; ``check()`` in the sweep's
+    loop raises it again.
+    """
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+
+    def handle(self, signum, frame) -> None:
+        self.received = signum
+        self.check()
+
+    def check(self) -> None:
+        if self.received == signal.SIGTERM:
+            raise _Terminate()
+        if self.received is not None:
+            raise KeyboardInterrupt()
+
+
 @contextmanager
-def _interrupts_as_keyboard_interrupt() -> Iterator[None]:
+def _interrupts_as_keyboard_interrupt() -> Iterator[_Interrupts]:
+    interrupts = _Interrupts()
     try:
-        previous = signal.signal(signal.SIGTERM, _raise_terminate)
+        previous = {s: signal.signal(s, interrupts.handle) for s in (signal.SIGINT, signal.SIGTERM)}
     except ValueError:  # not the main thread: leave signals alone
-        yield
+        yield interrupts
         return
     try:
-        yield
+        yield interrupts
     finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
-def _raise_terminate(signum, frame) -> None:
-    raise _Terminate()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
