@@ -34,9 +34,12 @@ test: lint
 
 # Outside `make test` (minutes): the committed paper-preset blocks merged again in a scratch folder; every
 # table committed under outputs/paper/01_accuracy and 02_planning must come out byte for byte (the jobs
-# whose blocks are all finished; the others are listed as not checked).
+# whose blocks are all finished; the others are listed as not checked). With REEXECUTE="<block> ...",
+# those committed blocks are run again with today's engine instead, their raw tables compared byte for
+# byte (say which CPU kind computed them, and this machine's).
 paper-check: $(STAMP)
-	$(BIN)/python -m paperlib.runners.remerge --preset paper --only 01_accuracy 02_planning
+	$(BIN)/python -m paperlib.runners.remerge --preset paper --only 01_accuracy 02_planning \
+		$(if $(REEXECUTE),--reexecute $(REEXECUTE))
 
 benchmark: $(STAMP)
 	$(BIN)/python benchmarks/population.py

@@ -7,6 +7,8 @@ import pytest
 from paperlib.config import repo_root
 from paperlib.evidence import claims, previous_rules, progress, report
 from paperlib.evidence.stats import bootstrap_ci, iqm, performance_profile, stratified_iqm_ci
+from paperlib.runners import provenance
+from paperlib.runners.cli import readme_notes
 
 RUNS = 12
 
@@ -108,6 +110,7 @@ def test_planning_claims_on_known_data():
         "one_step_below_td0",
         "one_step_below_nstep",
         "inverted_u",
+        "inverted_u_beyond_nstep",
     ):
         assert v[(f"planning.{claim}", "CartPole-v1")] == "holds", claim
     assert v[("planning.one_step_best_beats_td0", "CartPole-v1")] == "undecided"  # 11 vs 10 at n = 1, spread 1
@@ -160,6 +163,53 @@ def test_inverted_u_is_a_difference_of_means_not_a_mean_of_minima():
     assert per_run_min < -2.5
 
 
+def test_a_hump_the_n_step_return_shares_is_not_the_models():
+    """An inverted U of the multi-step critic that the n-step return has as well holds as the paper's claim
+    and not as the model's own; one the n-step return lacks holds as both."""
+    shared = {**PLANNING, ("model_free_nstep", 3): 30, ("model_free_nstep", 10): 20, ("model_free_nstep", 1): 11}
+    v = verdicts("02_planning", {"auc_runs": planning_runs("CartPole-v1", shared)})
+    assert v[("planning.inverted_u", "CartPole-v1")] == "holds"
+    assert v[("planning.inverted_u_beyond_nstep", "CartPole-v1")] == "undecided"
+    t = claims.evaluate("02_planning", {"auc_runs": planning_runs("CartPole-v1", PLANNING, spread=0.01)})
+    row = t.set_index("claim_id").loc["planning.inverted_u_beyond_nstep"]
+    assert row["estimate"] == pytest.approx((30 - (11 + 20) / 2) - (12 - (10 + 9) / 2), abs=0.02)
+
+
+def control_runs(env_id: str, means: dict[str, float], spread: float = 0.5) -> pd.DataFrame:
+    rng = np.random.default_rng(5)
+    return pd.DataFrame(
+        [
+            dict(env_id=env_id, real=v, run=run, auc=m + spread * rng.normal())
+            for run in range(RUNS)
+            for v, m in means.items()
+        ]
+    )
+
+
+def test_a_failed_n1_control_confounds_what_a_model_based_critic_loses_to_model_free_learning():
+    """Model-based critics far below TD(0): contradicted against model-free learning where the n = 1 control
+    passes, confounded (the costliest learned part named) where it fails; model against model unchanged."""
+    losing = {**PLANNING, ("multi_step", 1): 1, ("multi_step", 3): 2, ("multi_step", 10): 1, ("one_step", 3): 2}
+    auc = planning_runs("CartPole-v1", losing)
+    variants = ("none", "s", "r", "done", "s+r", "s+done", "r+done", "s+r+done")
+    fails = control_runs("CartPole-v1", {v: 100.0 if "r" in v.split("+") else 70.0 for v in variants})
+    passes = control_runs("CartPole-v1", {v: 100.0 - 5 * (v == "none") for v in variants})
+    plain = verdicts("02_planning", {"auc_runs": auc})
+    ok = claims.evaluate("02_planning", {"auc_runs": auc, "control_runs": passes}).set_index("claim_id")
+    bad = claims.evaluate("02_planning", {"auc_runs": auc, "control_runs": fails}).set_index("claim_id")
+    for claim in ("planning.multi_beats_td0", "planning.multi_beats_nstep", "planning.multi_beats_best_model_free"):
+        assert plain[(claim, "CartPole-v1")] == ok.loc[claim, "verdict"] == "contradicted", claim
+        assert bad.loc[claim, "verdict"] == "confounded" and "reward model" in bad.loc[claim, "detail"], claim
+        assert "n = 1 control passes" in ok.loc[claim, "detail"]
+    assert plain[("planning.one_step_below_td0", "CartPole-v1")] == "holds"  # one-step loses: the "<" claim holds
+    assert bad.loc["planning.one_step_below_td0", "verdict"] == "confounded"
+    assert (
+        bad.loc["planning.multi_beats_one_step", "verdict"] == plain[("planning.multi_beats_one_step", "CartPole-v1")]
+    )
+    result = claims.control_results(fails)["CartPole-v1"]
+    assert not result.passed and result.costliest == "r" and result.fraction == pytest.approx(-0.3, abs=0.02)
+
+
 def null_planning(env_id: str, runs: int, horizons: list[int], rng, peak: float = 0.0) -> pd.DataFrame:
     """Every learner the same expected AUC (a run effect shared by all, plus unit normal noise); with
     ``peak``, the multi-step critic at the middle horizon higher by that many noise SDs."""
@@ -207,7 +257,7 @@ def test_planning_rules_rarely_decide_when_there_is_no_effect(runs, horizons, do
                 r.verdict in ("holds", "contradicted")
             )
     rates = {k: v / DATASETS for k, v in decided.items()}
-    assert len(rates) == 10 * len(domains) - ("Acrobot-v1" in domains)  # reading B has no Acrobot row
+    assert len(rates) == 11 * len(domains) - ("Acrobot-v1" in domains)  # reading B has no Acrobot row
     per_claim = pd.Series(rates).groupby(level=0).mean()  # over the domains simulated
     # About 5%: every claim at most 7.5% over its domains (5% plus about two Monte Carlo standard errors
     # at 200-400 data sets), no row above 10%, and 5% at most on average.
@@ -422,9 +472,18 @@ def test_committed_report_matches_its_summaries(preset):
         committed_robust = pd.read_csv(committed_dir / "claims_per_learner_lr.csv")
         assert committed_robust["verdict"].tolist() == robust["verdict"].tolist()
         np.testing.assert_allclose(committed_robust["estimate"], robust["estimate"], rtol=1e-9, equal_nan=True)
+    origin = provenance.preset_provenance(committed_dir)
+    section = text.split(provenance.BEGIN, 1)[1].split(provenance.END, 1)[0]
+    for r in origin.itertuples(index=False):  # what computed each result, as today's engine sees it
+        row = list(map(str, r))
+        if row[-1] == "unknown":  # a clone without the commit's history cannot name the files changed since
+            row = row[:-1]
+        assert "| " + " | ".join(row) in section, f"REPORT.md's provenance is stale ({r}): paperlib headlines"
     if preset == "quick":  # the README's lines of both presets, once
         readme = (repo_root() / "README.md").read_text()
-        assert progress.with_readme_lines(readme, OUTPUTS) == readme, "README's lines are stale: paperlib headlines"
+        tables = {p: provenance.preset_provenance(OUTPUTS / p) for p in ("quick", "paper")}
+        again = progress.with_readme_lines(readme, OUTPUTS, readme_notes(tables))
+        assert again == readme, "README's lines are stale: paperlib headlines"
 
 
 def test_the_headlines_command_rewrites_only_the_readmes_headlines(tmp_path, capsys):
@@ -434,7 +493,7 @@ def test_the_headlines_command_rewrites_only_the_readmes_headlines(tmp_path, cap
     stale = committed.replace(report.HEADLINES_BEGIN + "\n", report.HEADLINES_BEGIN + "\n- an old line\n")
     stale = stale.replace(progress.PAPER_BEGIN + "\n", progress.PAPER_BEGIN + "\n- an old line\n")
     (tmp_path / "README.md").write_text(stale)
-    assert main(["headlines", "--readme", str(tmp_path / "README.md")]) == 0
+    assert main(["headlines", "--readme", str(tmp_path / "README.md"), "--no-reports"]) == 0
     assert (tmp_path / "README.md").read_text() == committed  # the committed README is current (see above)
 
 

@@ -163,7 +163,7 @@ def test_an_episode_reads_the_device_once_per_step(kind):
         reads = HostReads()
         with reads:
             rec = exp.step()
-        steps = rec.episodes.actions.shape[1]
+        steps = int(rec.episodes.lengths.max())  # the steps played (a planning episode is padded past them)
         assert +reads.count == Counter({"cpu": steps, "numpy": steps}), (kind, rec.episode)
         assert _same(_outcome([rec]), _outcome([ref.step()]))
 

@@ -155,17 +155,41 @@ def test_reward_and_termination_models_learn():
     for e in range(20):
         ep = linear_episodes(runs, 100, seed=e)
         ep.terminated = torch.ones(runs, dtype=torch.bool)  # the last state of each episode is terminal
+        ep.rewards[:, -1] = 50.0 + ep.rewards[:, -1]  # and its reward is another kind: +50
         buffer.add(ep)
     reward = RewardModel(streams, 2, 2, hidden=128, lr=3e-3, batches=400, batch_size=128)
     reward.update(buffer, 0)
-    w = buffer.sample_windows(streams, ("check", 0), [1], 256)
-    mse = ((reward.predict(w.prev[:, 0], w.actions[:, 0, :, 0], w.end[:, 0]) - w.reward[:, 0]) ** 2).mean()
-    assert float(mse.detach()) < 0.05 * float(w.reward.var())
+    w = buffer.sample_by_outcome(streams, ("check", 0), 256)  # group 0 terminal, group 1 not
+    p = w.terminal.float()
+    pred = torch.stack([reward.predict(w.prev[:, g], w.actions[:, g, :, 0], w.end[:, g], p[:, g]) for g in (0, 1)], 1)
+    for g in (0, 1):  # each kind of transition to within 5% of its own rewards' variance
+        mse = ((pred[:, g] - w.reward[:, g]) ** 2).mean()
+        assert float(mse.detach()) < 0.05 * float(w.reward[:, g].var()), g
+    # Mixed by p, a prediction is the expected reward: halfway between the two kinds at p = 1/2.
+    half = reward.predict(w.prev[:, 0], w.actions[:, 0, :, 0], w.end[:, 0], torch.full_like(p[:, 0], 0.5))
+    heads = reward.heads(w.prev[:, 0], w.actions[:, 0, :, 0], w.end[:, 0])
+    torch.testing.assert_close(half, heads.mean(-1))
     term = TerminationModel(streams, 2, hidden=32, lr=1e-3, batches=5, batch_size=64)
     term.update(buffer, 0)
     torch.testing.assert_close(term.prior_logit, torch.full((runs,), float(torch.tensor(1 / 99).log())))
     w = buffer.sample_by_outcome(streams, ("check", 1), 32)
     assert w.terminal[:, 0].all() and not w.terminal[:, 1].any() and w.valid.all()
+
+
+def test_a_reward_that_never_varies_is_predicted_to_within_its_floor():
+    """Cart Pole's reward is 1 on every step: standardised targets leave the optimiser's noise 1e-3 of it."""
+    streams = RunStreams([7])
+    buffer = PopulationBuffer(1, 2000, 2)
+    for e in range(5):
+        ep = linear_episodes(1, 100, seed=e)
+        ep.rewards.fill_(1.0)
+        ep.terminated = torch.ones(1, dtype=torch.bool)
+        buffer.add(ep)
+    reward = RewardModel(streams, 2, 2, hidden=128, lr=0.1, batches=30, batch_size=128)  # a large Adam step
+    reward.update(buffer, 0)
+    w = buffer.sample_windows(streams, ("check", 0), [1], 256)
+    r = reward.predict(w.prev[:, 0], w.actions[:, 0, :, 0], w.end[:, 0], torch.rand(1, 256))
+    assert float((r.detach() - 1).abs().max()) < 0.01
 
 
 def test_predictions_stay_inside_the_observation_space():

@@ -10,17 +10,22 @@ import pytest
 import torch
 from conftest import run_notebook
 
-from paperlib.config import APPENDIX, ParameterError
+from paperlib.config import APPENDIX, CONTROL_ENV_IDS, ParameterError
+from paperlib.control.agent import MeanActorCritic
 from paperlib.control.buffers import PopulationBuffer
-from paperlib.control.envs import Episodes
+from paperlib.control.envs import EnvPopulation, Episodes
 from paperlib.control.experiments import CRITIC_LR, TUNING_SEED
 from paperlib.control.models import MultiStepModel, OneStepModel, TerminationModel
 from paperlib.control.planning import CRITICS, algorithm1_target, bootstrap_exponent, n_step_target
 from paperlib.control.planning_experiment import (
+    CONTROL_VARIANTS,
     LEARNER_CRITIC_LR,
+    REWARD_LR,
     SPEC,
+    TERMINATION,
     PlanningConfig,
     PlanningExperiment,
+    TerminationHyperparams,
     episode_auroc,
     learner_critic_lr,
     populations,
@@ -30,7 +35,20 @@ from paperlib.control.planning_experiment import (
     run_robustness,
 )
 from paperlib.control.rollout import policy_rollout, sample_multi_step, sample_one_step
-from paperlib.control.tuning import DOMAIN, LEARNER, PROTOCOLS, best_step_sizes, tuned_horizons, tuning_path
+from paperlib.control.tuning import (
+    DOMAIN,
+    LEARNER,
+    PROTOCOLS,
+    TERMINATION_CHECK,
+    best_reward_lr,
+    best_step_sizes,
+    best_termination,
+    reward_check_lrs,
+    reward_lr_evidence,
+    termination_evidence,
+    tuned_horizons,
+    tuning_path,
+)
 from paperlib.util.rng import RunStreams, run_seeds
 
 A_MAT = np.array([[0.9, 0.2], [-0.2, 0.9]])
@@ -67,7 +85,7 @@ def linear_world(action_of_state=None, terminal=None):
             n,
             agent.streams,
             key,
-            reward=lambda s, a, s1: s1 @ c,
+            reward=lambda s, a, s1, p: s1 @ c,
             terminal=terminal,
         )
 
@@ -132,7 +150,7 @@ def test_a_predicted_terminal_stops_reward_and_bootstrap():
             n,
             agent.streams,
             key,
-            reward=lambda s, a, s1: torch.ones(s1.shape[:-1]),
+            reward=lambda s, a, s1, p: torch.ones(s1.shape[:-1]),
             terminal=terminal,
         )
 
@@ -158,7 +176,7 @@ def test_k_rollouts_are_averaged():
             n,
             agent.streams,
             key,
-            reward=lambda s, a, s1: s1 @ c,
+            reward=lambda s, a, s1, p: s1 @ c,
         )
         seen["ro"] = ro
         return ro
@@ -208,6 +226,116 @@ def test_one_step_n_step_return_is_td0():
     exp.step()
     w = exp.buffer.sample_windows(exp.streams, ("critic", 1, 0), [1], 32)
     torch.testing.assert_close(n_step_target(exp.agent, 1)(w, 1, 0), exp.agent.td_target(w, 1, 0))
+
+
+def _fast(env_id: str):
+    """The appendix's settings of ``env_id`` with few updates per episode, and a termination model to match."""
+    hp = replace(
+        APPENDIX[env_id], transition_batches_per_episode=4, critic_batches_per_episode=3, reward_batches_per_episode=2
+    )
+    return dict(hyperparams=hp, termination=TerminationHyperparams(batches_per_episode=2))
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Acrobot-v1", "LunarLander-v3"])
+def test_the_n1_control_with_every_part_real_is_td0_bit_for_bit(env_id):
+    """The one-step critic at n = 1 with the sampled transition's real s', r and terminal flag computes
+    TD(0)'s target: every critic weight and every return equal to TD(0)'s, in a population of all eight
+    variants; with nothing real, the one-step critic's own."""
+    runs, episodes = 2, 3
+    fast = _fast(env_id)
+    td0 = PlanningExperiment(PlanningConfig(env_id, "model_free", (0,), runs, episodes, **fast))
+    one = PlanningExperiment(PlanningConfig(env_id, "one_step", (1,), runs, episodes, **fast))
+    control = PlanningExperiment(
+        PlanningConfig(env_id, "one_step", (1,), runs, episodes, **fast, real=CONTROL_VARIANTS)
+    )
+    real_all, none = CONTROL_VARIANTS.index("s+r+done"), CONTROL_VARIANTS.index("none")
+    for _ in range(episodes):
+        returns = [exp.step().episodes.returns() for exp in (td0, one, control)]
+        by_variant = returns[2].view(len(CONTROL_VARIANTS), runs)
+        assert torch.equal(by_variant[real_all], returns[0]) and torch.equal(by_variant[none], returns[1])
+    for a, b, c in zip(td0.agent.critic.parameters(), one.agent.critic.parameters(), control.agent.critic.parameters()):
+        c = c.detach().view(len(CONTROL_VARIANTS), runs, *c.shape[1:])
+        assert torch.equal(c[real_all], a.detach().view(runs, *a.shape[1:]))
+        assert torch.equal(c[none], b.detach().view(runs, *b.shape[1:]))
+    assert not torch.equal(c[none], c[real_all])  # the learned parts do change the critic
+
+
+def test_the_same_estimator_gives_the_same_numbers_in_any_population():
+    """TD(0) alone against the n-step return at n = 1 beside n = 3, and the one-step critic at n = 1 beside
+    n = 3 against the multi-step critic at n = 1 alone: run for run the same critic weights, although the
+    populations' longest episodes differ (episodes are padded to the step limit, so no shape depends on them).
+    Padded to each population's longest, the actors differ in the last bits within these episodes."""
+    fast = _fast("CartPole-v1")
+    runs, episodes = 2, 8
+    pairs = [
+        (("model_free", (0,)), ("model_free_nstep", (1, 3))),
+        (("multi_step", (1,)), ("one_step", (1, 3))),
+    ]
+    for (c1, h1), (c2, h2) in pairs:
+        alone = PlanningExperiment(PlanningConfig("CartPole-v1", c1, h1, runs, episodes, **fast))
+        among = PlanningExperiment(PlanningConfig("CartPole-v1", c2, h2, runs, episodes, **fast))
+        longest_differs = False
+        for _ in range(episodes):
+            a, b = alone.step().episodes, among.step().episodes
+            longest_differs |= int(a.lengths.max()) != int(b.lengths.max())
+            assert torch.equal(a.returns(), b.returns()[:runs]), (c1, c2)
+        pairs_of_weights = zip(
+            alone.agent.critic.parameters() + alone.agent.actor.parameters(),
+            among.agent.critic.parameters() + among.agent.actor.parameters(),
+        )
+        for x, y in pairs_of_weights:
+            assert torch.equal(x.detach(), y.detach().view(len(h2) * runs, *y.shape[1:])[:runs].reshape(x.shape))
+        assert longest_differs, "the populations never differed in their longest episode: the test shows nothing"
+
+
+def test_the_actors_gradient_depends_on_how_far_its_episode_is_padded():
+    """Why every planning population pads its episodes to the step limit: the actor's gradient sums over an
+    episode's steps in a matrix product, which rounds differently for another padded length (here 216
+    steps as they are and padded to Cart Pole's 500), so unpadded, run r's actor would depend on how long
+    the other runs' episodes were. Padded by ``play``, an episode has the limit's length whatever happens."""
+    agent = MeanActorCritic(RunStreams([0, 1]), 4, 2, APPENDIX["CartPole-v1"], 0.01)
+    obs = torch.randn(2, 217, 4, generator=torch.Generator().manual_seed(0))
+
+    def gradient(padded: int) -> list[torch.Tensor]:
+        o = torch.zeros(2, padded + 1, 4)
+        o[:, :217] = obs
+        ep = Episodes(
+            o,
+            torch.zeros(2, padded, dtype=torch.int64),
+            torch.zeros(2, padded),
+            torch.tensor([216, 213]),
+            torch.ones(2, dtype=torch.bool),
+        )
+        agent.actor_opt.zero_grad()
+        agent.actor_loss(ep).backward()
+        return [p.grad.clone() for p in agent.actor.parameters()]
+
+    a, b = gradient(216), gradient(500)
+    assert all(torch.allclose(x, y) for x, y in zip(a, b)) and not all(torch.equal(x, y) for x, y in zip(a, b))
+    envs = EnvPopulation("CartPole-v1", [0, 1])
+    ep = envs.play(lambda o, t: torch.zeros(2, dtype=torch.int64), pad=True)
+    assert ep.actions.shape == (2, envs.max_steps) and int(ep.lengths.max()) < envs.max_steps
+
+
+def test_the_control_is_of_the_one_step_critic_at_n_1_only():
+    with pytest.raises(ParameterError, match="'real'"):
+        PlanningConfig(critic="multi_step", horizons=(1,), real=CONTROL_VARIANTS)
+    with pytest.raises(ParameterError, match="'real'"):
+        PlanningConfig(critic="one_step", horizons=(1, 3), real=("none", "s"))
+    with pytest.raises(ParameterError, match="'real'"):
+        PlanningConfig(critic="one_step", horizons=(1,), real=("none", "everything"))
+
+
+def test_the_reward_and_termination_settings_are_the_best_of_their_committed_checks():
+    """Each domain's reward step size and termination settings are what the committed checks' rules pick
+    (tuning seeds, every setting on the same seeds)."""
+    for env_id in CONTROL_ENV_IDS:
+        rewards, ends = reward_lr_evidence(env_id), termination_evidence(env_id)
+        assert set(rewards["reward_lr"]) == set(reward_check_lrs(env_id)) and (rewards["seed"] == TUNING_SEED).all()
+        assert REWARD_LR[env_id] == best_reward_lr(rewards), env_id
+        th = TERMINATION[env_id]
+        assert set(zip(ends["lr"], ends["batches_per_episode"])) == set(TERMINATION_CHECK)
+        assert (ends["seed"] == TUNING_SEED).all() and (th.lr, th.batches_per_episode) == best_termination(ends)
 
 
 def test_every_critic_performs_the_same_number_of_critic_updates():
@@ -420,7 +548,7 @@ def test_notebook_writes_planning_csv(planning_run):
     assert model_rows[["reward_mse", "termination_brier", "transition_mse"]].notna().all().all()
     assert diag.loc[diag["critic"] == "model_free", "reward_mse"].isna().all()
     claims = pd.read_csv(out / "claims.csv")
-    assert len(claims) == 10 and set(claims["verdict"]) == {"not testable"}  # 2 runs: no interval estimate
+    assert len(claims) == 11 and set(claims["verdict"]) == {"not testable"}  # 2 runs: no interval estimate
     robust = pd.read_csv(out / "auc_runs_per_learner.csv")  # the robustness protocol: every learner
     assert len(robust) == len(pd.read_csv(out / "auc_runs.csv")) and "critic_lr" in robust
     auc_runs = pd.read_csv(out / "auc_runs.csv")

@@ -34,9 +34,16 @@ def _text(nb: nbformat.NotebookNode) -> str:
 
 
 @pytest.mark.parametrize("preset", PRESETS)
-def test_committed_notebooks_ran_on_the_committed_code(preset):
+def test_committed_notebooks_ran_on_todays_code_or_say_they_did_not(preset):
+    """An executed notebook computed by an older engine is no failure: its preset's account of what computed
+    it (``provenance.preset_provenance``, which REPORT.md prints) names it older, and only those are."""
+    from paperlib.runners.provenance import preset_provenance
+
     notebooks = _committed(preset)
-    assert publish.stale(notebooks) == [], f"re-execute the {preset} preset's notebooks (paperlib reproduce)"
+    origin = preset_provenance(OUTPUTS / preset)
+    runs = origin[origin["computed by"] == "notebook run"]
+    older = {f"{r.notebook}--{r.job}" if r.job else r.notebook for r in runs.itertuples() if r.today == "older"}
+    assert {name.removesuffix(".ipynb") for name in publish.stale(notebooks)} == older
     if preset == "quick":
         names = {p.stem.split("--")[0] for p in notebooks}
         assert names == {"00_theory", "01_accuracy", "02_planning", "03_breakout", "04_report", "05_beyond"}

@@ -249,6 +249,19 @@ def test_the_paper_check_merges_again_and_finds_a_changed_table(smoke_sweep, das
     assert all(t.notebook != "02_planning" for t in kept)
 
 
+def test_a_finished_block_run_again_by_todays_engine_writes_the_same_bytes(smoke_sweep, capsys):
+    """`make paper-check REEXECUTE=...`: a committed block run again in a scratch folder, its raw tables
+    compared byte for byte with the committed ones, the CPU kinds named."""
+    from paperlib.runners.remerge import reexecute, reexecution_text
+
+    base, tasks, _ = smoke_sweep
+    block = next(t for t in tasks if t.kind == "block" and t.notebook == "01_accuracy")
+    result = reexecute(block, base)
+    assert result["tables"] and all(result["tables"].values())
+    assert result["engine"][0] == result["engine"][1] and result["cpu"][0] == result["cpu"][1]
+    assert "on the CPU kind that computed it" in reexecution_text(result)
+
+
 def test_a_block_is_estimated_from_the_finished_blocks_of_its_population(tmp_path):
     from dataclasses import asdict
 
@@ -365,52 +378,60 @@ def test_a_task_whose_worker_is_lost_runs_again(dask_client, tmp_path):
     assert (task_dir(tmp_path, task.name) / "accuracy.csv.xz").exists()
 
 
-def test_a_changed_engine_source_makes_finished_blocks_stale_and_a_plot_or_a_claim_does_not(tmp_path, capsys):
-    """Each task records its code version; a merge and the CLI refuse tasks of another one, naming them."""
+def test_a_changed_engine_source_marks_finished_blocks_older_and_a_plot_or_a_claim_does_not(tmp_path, capsys):
+    """Each task records its code version. A changed engine source makes the finished blocks *older*:
+    they stay results, their merge runs, the provenance names their engine; only a job that would
+    combine runs of two engines is refused, naming them."""
     import shutil
     from dataclasses import asdict
 
+    from paperlib.runners.provenance import preset_provenance
     from paperlib.util.results import write_json
 
     code = tmp_path / "code"  # a copy of the package to change
     shutil.copytree(repo_root() / "paperlib", code / "paperlib", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(repo_root() / "notebooks", code / "notebooks")
     base = tmp_path / "outputs" / "smoke"
     tasks = build_tasks("smoke", ["01_accuracy"], ["CartPole-v1"], runs_per_task=1)
     blocks = [t for t in tasks if t.kind == "block"]
     merge = next(t for t in tasks if t.kind == "merge")
 
-    def finish(version_of) -> None:  # the tasks as execute_task records them, by that code
-        for t in tasks:
+    def finish(version_of, which=tasks) -> None:  # the tasks as execute_task records them, by that code
+        for t in which:
             task_dir(base, t.name).mkdir(parents=True, exist_ok=True)
             engine = sweep.engine_version(t.notebook, version_of, block=t.kind == "block")
             write_json(task_dir(base, t.name) / "task.json", {"task": asdict(t), "seconds": 1.0, "engine": engine})
 
     finish(code)
-    assert sweep.stale_tasks(tasks, base, code) == [] and sweep.outdated_derived(tasks, base, code) == []
+    assert sweep.older_blocks(tasks, base, code) == [] and sweep.outdated_derived(tasks, base, code) == []
     with open(code / "paperlib" / "plots" / "accuracy.py", "a") as f:
         f.write("\n# a change to a figure\n")
-    assert sweep.stale_tasks(tasks, base, code) == [] and sweep.outdated_derived(tasks, base, code) == []
+    assert sweep.older_blocks(tasks, base, code) == [] and sweep.outdated_derived(tasks, base, code) == []
     with open(code / "paperlib" / "evidence" / "claims.py", "a") as f:  # what a merge computes, not a block
         f.write("\n# a change to the claims\n")
-    assert sweep.stale_tasks(tasks, base, code) == []
+    assert sweep.older_blocks(tasks, base, code) == []
     assert sweep.outdated_derived(tasks, base, code) == [merge.name]  # it runs again
     with open(code / "paperlib" / "control" / "nets.py", "a") as f:  # an engine source
         f.write("\n# a change\n")
-    assert sweep.stale_tasks(tasks, base, code) == [t.name for t in blocks]
+    assert sweep.older_blocks(tasks, base, code) == [t.name for t in blocks]
+    assert sweep.mixed_jobs(tasks, base, code) == {}  # every block of the job is of the one older engine
+    row = preset_provenance(base, code).set_index("computed by").filter(like="sweep blocks", axis=0).iloc[0]
+    assert row["today"] == "older" and row["commit"] == "not recorded" and row["changed since"] == "unknown"
     finish(None)
-    assert sweep.stale_tasks(tasks, base) == []  # they were computed by the checkout's code
-    finish(code)  # now as if computed by the changed copy: another version than the checkout's
-    assert sweep.stale_tasks(tasks, base) == [t.name for t in blocks]
-    shutil.rmtree(task_dir(base, merge.name))
+    assert sweep.older_blocks(tasks, base) == []  # they were computed by the checkout's code
+    finish(code, blocks[:1])  # one block by the changed copy: the job would mix two engines
+    assert sweep.older_blocks(tasks, base) == [blocks[0].name]
+    assert sweep.mixed_jobs(tasks, base) == {"01_accuracy CartPole-v1": [blocks[0].name]}
     spec = sweep.specs_by_name(["01_accuracy"])[0]
-    with pytest.raises(sweep.StaleTasks, match=blocks[0].name):
+    shutil.rmtree(task_dir(base, merge.name))
+    with pytest.raises(sweep.MixedEngines, match=blocks[0].name):
         sweep.merge_tables(spec, merge, base)
     assert not (base / "01_accuracy" / "CartPole-v1" / "accuracy.csv").exists()
     args = ["sweep", "--preset", "smoke", "--only", "01_accuracy", "--env-ids", "CartPole-v1"]
     assert main([*args, "--runs-per-task", "1", "--output-dir", str(tmp_path / "outputs"), "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert f"{len(blocks)} finished tasks were computed by another version" in err and blocks[0].name in err
-    assert set(sweep.task_table(tasks, base)["status"]) == {"stale", "to do"}
+    assert "computed by an older engine would be combined" in err and blocks[0].name in err
+    assert set(sweep.task_table(tasks, base)["status"]) == {"done (older engine)", "done", "to do"}
 
 
 def test_a_build_label_is_not_a_version_and_a_release_is():
@@ -434,12 +455,21 @@ PAPER_BUDGET_MB = 150  # the committed paper preset, stated before its sweep ran
 
 
 @pytest.mark.skipif(not PAPER_TASKS, reason="no committed paper-preset tasks")
-def test_the_committed_paper_tasks_are_of_todays_code_and_the_presets_own_split():
-    """The code that computes the paper preset stays frozen while its sweep runs: a change to an
-    engine source (or a package version) makes the committed tasks stale, and this fails."""
+def test_the_committed_paper_tasks_are_of_one_engine_per_job_and_the_presets_own_split():
+    """The committed paper blocks are the preset's tasks; each job's blocks were computed by one engine,
+    which the provenance names with a commit. A change to an engine source marks them older
+    (``preset_provenance``'s "today"), and fails nothing."""
+    from paperlib.runners.provenance import preset_provenance
+
     tasks = build_tasks("paper", ["01_accuracy", "02_planning"])
     assert {p.parent.name for p in PAPER_TASKS} <= {t.name for t in tasks if t.kind == "block"}
-    assert sweep.stale_tasks(tasks, PAPER) == [], "restore the engine the committed paper tasks ran"
+    assert sweep.mixed_jobs(tasks, PAPER) == {}
+    table = preset_provenance(PAPER)
+    blocks = table[table["computed by"].str.contains("sweep blocks")]
+    assert set(blocks["notebook"] + " " + blocks["job"]) == {
+        f"{t.notebook} {t.job}" for t in tasks if t.kind == "block"
+    }
+    assert (table["commit"] != "not recorded").all() and set(table["today"]) <= {"current", "older"}
 
 
 def test_the_committed_paper_preset_stays_under_its_stated_size():

@@ -50,7 +50,8 @@ class CartPoleDynamics:
         out = (x.abs() > self.x_threshold) | (theta.abs() > self.theta_threshold)
         return out.float()
 
-    def reward(self, obs: torch.Tensor, action: torch.Tensor, obs_next: torch.Tensor) -> torch.Tensor:
+    def reward(self, obs: torch.Tensor, action: torch.Tensor, obs_next: torch.Tensor, p_terminal=None) -> torch.Tensor:
+        """1 every step (``p_terminal``, a model's P(terminal), is not needed: the simulator's reward is exact)."""
         return torch.ones(action.shape, device=action.device)
 
 
@@ -102,8 +103,9 @@ class AcrobotDynamics:
         c1, s1, c2, s2 = (obs[..., i].double() for i in range(4))
         return (-c1 - (c1 * c2 - s1 * s2) > 1.0).float()
 
-    def reward(self, obs: torch.Tensor, action: torch.Tensor, obs_next: torch.Tensor) -> torch.Tensor:
-        return self.terminal(obs_next) - 1.0  # −1, 0 on reaching the goal
+    def reward(self, obs: torch.Tensor, action: torch.Tensor, obs_next: torch.Tensor, p_terminal=None) -> torch.Tensor:
+        """−1, 0 on reaching the goal (``p_terminal`` is not needed: the simulator's reward is exact)."""
+        return self.terminal(obs_next) - 1.0
 
 
 def _wrap(x: torch.Tensor) -> torch.Tensor:

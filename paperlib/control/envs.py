@@ -132,9 +132,16 @@ class EnvPopulation:
         self.low = torch.as_tensor(space.low, dtype=torch.float32, device="cpu").flatten()[list(self.columns)]
         self.high = torch.as_tensor(space.high, dtype=torch.float32, device="cpu").flatten()[list(self.columns)]
 
-    def play(self, act: Callable[[torch.Tensor, int], torch.Tensor], device: str | torch.device = "cpu") -> Episodes:
+    def play(
+        self, act: Callable[[torch.Tensor, int], torch.Tensor], device: str | torch.device = "cpu", pad: bool = False
+    ) -> Episodes:
         """Play one episode in every run; ``act(obs (R, obs_dim), t) -> actions (R,)`` takes and returns
-        tensors on ``device``, where the episodes are returned."""
+        tensors on ``device``, where the episodes are returned.
+
+        The episodes are padded to the population's longest, or with ``pad`` to the step limit: then no
+        shape downstream depends on how long the other runs' episodes were. A matrix product over time
+        (the actor's gradient sums over an episode's steps) rounds differently for another padded
+        length, so only with ``pad`` does run r compute the same bits in any population."""
         device = torch.device(device)
         R, T = len(self.envs), self.max_steps
         obs = np.zeros((R, T + 1, self.envs[0].observation_space.shape[0]), dtype=np.float32)
@@ -159,6 +166,7 @@ class EnvPopulation:
                     active[r], lengths[r], terminated[r] = False, t + 1, term
             t += 1
         self.episodes_played += 1
+        t = T if pad else t
         seen = obs[:, : t + 1] if self._keep is None else np.ascontiguousarray(obs[:, : t + 1][..., self._keep])
         return Episodes(
             torch.from_numpy(seen),

@@ -128,6 +128,9 @@ class PopulationExperiment:
 
     Subclasses set ``models`` and ``target_fn`` and override ``measure``. Every tensor of the
     population lives on ``device``; the environments run on the host (``EnvPopulation.play``).
+    ``pad_episodes``: every episode padded to the step limit, so that run r computes the same bits
+    whatever the other runs of its population do (``EnvPopulation.play``); without it, to the
+    population's longest episode, as the committed results of ``01_accuracy`` were computed.
     """
 
     def __init__(
@@ -138,8 +141,9 @@ class PopulationExperiment:
         critic_lr: float | Sequence[float],
         device: str = "cpu",
         observe: str = "full",
+        pad_episodes: bool = False,
     ):
-        self.hp, self.seeds = hp, list(seeds)
+        self.hp, self.seeds, self.pad_episodes = hp, list(seeds), pad_episodes
         self.device = torch.device(check_population_device(device))
         self.streams = RunStreams(self.seeds, self.device)
         self.envs = EnvPopulation(env_id, self.seeds, observe)
@@ -154,7 +158,7 @@ class PopulationExperiment:
 
     def step(self) -> EpisodeRecord:
         e = self.episode
-        ep = self.envs.play(lambda obs, t: self.agent.act(obs, e, t), self.device)
+        ep = self.envs.play(lambda obs, t: self.agent.act(obs, e, t), self.device, self.pad_episodes)
         record = EpisodeRecord(e, ep, self.measure(ep) if e > 0 else {})
         self.buffer.add(ep)
         for model in self.models.values():

@@ -387,7 +387,20 @@ class LinearModel:
 
 
 class RewardModel:
-    """R̂(s, a, s') by mean squared error (appendix: one hidden layer of 128)."""
+    """R̂(s, a, s') by mean squared error (appendix: one hidden layer of 128), a transition into a terminal
+    state apart.
+
+    A terminal step's reward is often not the others' (Lunar Lander replaces it by ±100, Acrobot pays 0
+    instead of −1), rare, and a function of what ended the episode rather than of (s, a, s') alone: fitted
+    with the others it dominates their squared error. So the network has two outputs, R̂₀ for transitions
+    into a non-terminal state and R̂₁ for those into a terminal one, each regressed on its own half of a
+    class-stratified batch (``batch_size`` of each, as the termination model's), and a prediction mixes
+    them by the probability p that s' is terminal: r̂ = (1 − p)·R̂₀ + p·R̂₁, the expected reward under p.
+    Like the transition models, it regresses standardised targets: each output is the buffer's mean
+    reward of its kind of transition plus its standard deviation times the network's, so an untrained
+    network predicts the mean and a reward that never varies (Cart Pole's) is predicted to within the
+    floor of that deviation, whatever noise the optimiser's steps leave in the network.
+    """
 
     def __init__(
         self,
@@ -402,24 +415,54 @@ class RewardModel:
     ):
         self.streams, self.name, self.n_actions = streams, name, n_actions
         self.batches, self.batch_size = batches, batch_size
-        self.net = StackedMLP(streams, name, [2 * obs_dim + n_actions, hidden, 1])
+        self.net = StackedMLP(streams, name, [2 * obs_dim + n_actions, hidden, 2])
         self.opt = StackedAdam(self.net.parameters(), lr, streams.runs)
         self.state_mean = torch.zeros(streams.runs, obs_dim, device=streams.device)
         self.state_std = torch.ones(streams.runs, obs_dim, device=streams.device)
+        self.reward_mean = torch.zeros(streams.runs, 2, device=streams.device)  # (R̂₀, R̂₁)'s targets
+        self.reward_std = torch.ones(streams.runs, 2, device=streams.device)
 
-    def predict(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
-        """s, s_next (R, B, d), a (R, B) -> r̂ (R, B)."""
+    def _standard(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
         m, sd = self.state_mean[:, None], self.state_std[:, None]
         x = torch.cat([(s - m) / sd, F.one_hot(a, self.n_actions).float(), (s_next - m) / sd], -1)
-        return self.net(x[:, None])[:, 0, :, 0]
+        return self.net(x[:, None])[:, 0]
+
+    def heads(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
+        """(R̂₀, R̂₁): s, s_next (R, B, d), a (R, B) -> (R, B, 2)."""
+        return self.reward_mean[:, None] + self.reward_std[:, None] * self._standard(s, a, s_next)
+
+    def predict(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor, p_terminal: torch.Tensor) -> torch.Tensor:
+        """s, s_next (R, B, d), a (R, B), P(s_next terminal) (R, B) -> r̂ = (1 − p)·R̂₀ + p·R̂₁ (R, B)."""
+        out = self.heads(s, a, s_next)
+        return (1 - p_terminal) * out[..., 0] + p_terminal * out[..., 1]
 
     def loss(self, w: Windows) -> torch.Tensor:
-        pred = self.predict(w.prev[:, 0], w.actions[:, 0, :, 0], w.end[:, 0])
-        return (((pred - w.reward[:, 0]) ** 2).mean(1) * w.valid[:, 0]).sum()
+        """Mean squared error of R̂₁ on the terminal group and of R̂₀ on the other, summed over the groups a
+        run has and over runs."""
+        R, G, B = w.reward.shape  # group 0 terminal, group 1 not (``PopulationBuffer.sample_by_outcome``)
+        out = self._standard(w.prev.flatten(1, 2), w.actions[..., 0].flatten(1, 2), w.end.flatten(1, 2))
+        out = out.reshape(R, G, B, 2)
+        pred = torch.stack([out[:, 0, :, 1], out[:, 1, :, 0]], 1)
+        mean, std = self.reward_mean.flip(-1)[..., None], self.reward_std.flip(-1)[..., None]  # per group
+        return (((pred - (w.reward - mean) / std) ** 2).mean(-1) * w.valid).sum()
+
+    @torch.no_grad()
+    def refresh_statistics(self, buffer: PopulationBuffer) -> None:
+        """The buffer's states' statistics, and the mean and deviation (floored at 1e-3) of the rewards of
+        its transitions into non-terminal and into terminal states (0 and 1 where a run has none)."""
+        self.state_mean, self.state_std = buffer.state_stats()
+        occupied = buffer.occupied()
+        for head, kind in enumerate((occupied & ~buffer.terminal, occupied & buffer.terminal)):
+            w = kind.float()
+            n = w.sum(1)
+            mean = (buffer.rewards * w).sum(1) / n.clamp(min=1)
+            std = ((((buffer.rewards - mean[:, None]) ** 2) * w).sum(1) / n.clamp(min=1)).sqrt().clamp(min=1e-3)
+            self.reward_mean[:, head] = torch.where(n > 0, mean, 0.0)
+            self.reward_std[:, head] = torch.where(n > 0, std, 1.0)
 
     def update(self, buffer: PopulationBuffer, episode: int) -> torch.Tensor:
-        self.state_mean, self.state_std = buffer.state_stats()
-        return fit(self, lambda b: buffer.sample_windows(self.streams, (self.name, episode, b), [1], self.batch_size))
+        self.refresh_statistics(buffer)
+        return fit(self, lambda b: buffer.sample_by_outcome(self.streams, (self.name, episode, b), self.batch_size))
 
 
 class TerminationModel:

@@ -13,7 +13,16 @@ import torch
 from .agent import MeanActorCritic, TargetFn
 from .buffers import Windows
 from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel
-from .rollout import RewardFn, Rollout, TerminalFn, policy_rollout, sample_multi_step, sample_one_step
+from .rollout import (
+    REAL_PARTS,
+    RealStep,
+    RewardFn,
+    Rollout,
+    TerminalFn,
+    policy_rollout,
+    sample_multi_step,
+    sample_one_step,
+)
 
 CRITICS: tuple[str, ...] = ("model_free", "model_free_nstep", "one_step", "multi_step")
 MODEL_CRITICS: tuple[str, ...] = ("one_step", "multi_step")  # the critics that plan with a learned model
@@ -32,8 +41,8 @@ TRUE_RT_CRITICS: tuple[str, ...] = ("one_step_true_rt", "multi_step_true_rt", "o
 BOOTSTRAPS: tuple[str, ...] = ("gamma_n", "paper")  # paperlib's default first
 PLAN_STREAM = "plan"  # every model-based target draws its rollout actions from this stream
 
-# (s₀ (R, N, d), a₀ (R, N), n, key) -> n steps of rollouts with rewards and survival weights
-Sampler = Callable[[torch.Tensor, torch.Tensor, int, tuple], Rollout]
+# (s₀ (R, N, d), a₀ (R, N), n, key[, real]) -> n steps of rollouts with rewards and survival weights
+Sampler = Callable[..., Rollout]
 
 
 def bootstrap_exponent(n: int, bootstrap: str) -> int:
@@ -112,6 +121,7 @@ def algorithm1_target(
     n: int | Sequence[int] | torch.Tensor,
     rollouts: int = 1,
     bootstrap: str = "gamma_n",
+    real: torch.Tensor | None = None,
 ) -> TargetFn:
     """Algorithm 1: K = ``rollouts`` model rollouts of n steps from the minibatch's (s₀, a₀), averaged.
 
@@ -119,17 +129,36 @@ def algorithm1_target(
     expectation over aₙ ~ π of the algorithm's Q̂(ŝₙ, aₙ): the all-actions form of MAC's own TD(0)
     target. All K rollouts of the whole batch of every run are one batched computation (rollout
     k of element b is column k·B + b).
+
+    ``real`` (R, 3) bool, the n = 1 control: per run slot, which of the first step's ŝ₁, r̂₀ and
+    P̂(ŝ₁ terminal) are replaced by the sampled transition's own (``rollout.RealStep``). With all
+    three the target is TD(0)'s, bit for bit.
     """
     n = horizon_tensor(n, agent.streams.runs)
     exponent = torch.tensor([bootstrap_exponent(int(k), bootstrap) for k in n], device=agent.streams.device)
     steps, gamma = int(n.max()), agent.gamma
     n = n.to(agent.streams.device)
+    if real is not None and (tuple(real.shape) != (agent.streams.runs, len(REAL_PARTS)) or steps != 1):
+        raise ValueError(
+            f"parameter 'real' of shape {tuple(real.shape)} with n up to {steps} is not allowed: expected "
+            f"({agent.streams.runs}, {len(REAL_PARTS)}), and n = 1 (the buffer holds one real step)"
+        )
 
     @torch.no_grad()
     def target(w: Windows, episode: int, batch: int) -> torch.Tensor:
         s0, a0 = w.start[:, 0], w.actions[:, 0, :, 0]  # (R, B, d), (R, B)
         R, B = a0.shape
-        ro = sampler(s0.repeat(1, rollouts, 1), a0.repeat(1, rollouts), steps, (PLAN_STREAM, episode, batch))
+        key = (PLAN_STREAM, episode, batch)
+        if real is None:
+            ro = sampler(s0.repeat(1, rollouts, 1), a0.repeat(1, rollouts), steps, key)
+        else:
+            step = RealStep(
+                w.end[:, 0].repeat(1, rollouts, 1),
+                w.reward[:, 0].repeat(1, rollouts),
+                w.terminal[:, 0].repeat(1, rollouts),
+                real,
+            )
+            ro = sampler(s0.repeat(1, rollouts, 1), a0.repeat(1, rollouts), steps, key, real=step)
         g = rollout_return(ro, agent.expected_q(state_at(ro, n)), gamma, n, exponent)
         return g.view(R, rollouts, B).mean(1)[:, None]
 
@@ -146,8 +175,8 @@ def model_sampler(
     (a learned model's ``predict``, or the simulator's own)."""
     sample = sample_multi_step if isinstance(transition, MultiStepModel) else sample_one_step
 
-    def sampler(s0: torch.Tensor, a0: torch.Tensor, n: int, key: tuple) -> Rollout:
-        return sample(transition, agent.probs, s0, a0, n, agent.streams, key, reward=reward, terminal=terminal)
+    def sampler(s0: torch.Tensor, a0: torch.Tensor, n: int, key: tuple, real: RealStep | None = None) -> Rollout:
+        return sample(transition, agent.probs, s0, a0, n, agent.streams, key, reward, terminal, real)
 
     return sampler
 
@@ -172,9 +201,13 @@ def critic_target(
     reward: RewardModel | None = None,
     termination: TerminationModel | None = None,
     true=None,
+    real: torch.Tensor | None = None,
 ) -> TargetFn:
     """The critic's target G by name (one of ``ALL_CRITICS``): the model-based ones need their three
-    models, or for the simulator's reward and termination (``TRUE_RT_CRITICS``) ``true``."""
+    models, or for the simulator's reward and termination (``TRUE_RT_CRITICS``) ``true``. ``real``: the
+    n = 1 control of the one-step critic (``algorithm1_target``)."""
+    if real is not None and critic != "one_step":
+        raise ValueError(f"parameter 'real' is for critic 'one_step' only, not {critic!r}")
     if critic == "model_free":
         return agent.td_target
     if critic == "model_free_nstep":
@@ -193,6 +226,6 @@ def critic_target(
         if transition is None:
             raise ValueError(f"critic {critic!r} needs a transition model")
         return algorithm1_target(
-            agent, model_sampler(transition, agent, reward_fn, terminal_fn), n, rollouts, bootstrap
+            agent, model_sampler(transition, agent, reward_fn, terminal_fn), n, rollouts, bootstrap, real
         )
     raise ValueError(f"parameter 'critic' = {critic!r} is not allowed: expected one of {list(ALL_CRITICS)}")

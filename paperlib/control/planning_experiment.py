@@ -10,7 +10,7 @@ is a population of its own (``populations``).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -47,7 +47,7 @@ from .experiments import (
 )
 from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel, UnrolledModel
 from .planning import ALL_CRITICS, BOOTSTRAPS, CRITICS, LEARNED_TRANSITION, TRUE_RT_CRITICS, critic_target
-from .rollout import prediction_errors
+from .rollout import REAL_PARTS, prediction_errors
 
 PLANNING_CRITICS = (*LEARNED_TRANSITION, "oracle")  # the critics that roll a model out (Algorithm 1)
 
@@ -92,6 +92,11 @@ LEARNER_CRITIC_LR: dict[str, dict[tuple[str, int], float]] = {
     },
 }
 
+# The n = 1 control: the one-step critic at n = 1 with each subset of its learned parts (rollout.REAL_PARTS:
+# next state, reward, terminal flag) replaced by the sampled transition's real one. "none" is the one-step
+# critic itself; "s+r+done" computes TD(0)'s target, bit for bit.
+CONTROL_VARIANTS = ("none", "s", "r", "done", "s+r", "s+done", "r+done", "s+r+done")
+
 STEP_SIZES = ("domain", "per_learner")  # PlanningConfig.step_sizes: the primary protocol, or the robustness one
 
 
@@ -107,6 +112,14 @@ def learner_critic_lr(env_id: str, critic: str, n: int) -> float:
     return tuned[key]
 
 
+# The reward model's Adam step size per domain: the appendix gives a step size but not its optimiser, and
+# under Adam its 0.1 (Cart Pole, Acrobot) keeps the error of a constant reward far above what a smaller
+# step reaches. Chosen by `paperlib check-reward-lr` (tuning.best_reward_lr: the lowest held-out reward
+# error on tuning seeds among the appendix's value and 1e-2, 1e-3, 1e-4), committed as
+# outputs/tuning/reward_lr_<env>.csv; tests/test_planning.py checks these are its best.
+REWARD_LR: dict[str, float] = {"CartPole-v1": 0.01, "Acrobot-v1": 0.01, "LunarLander-v3": 0.01}
+
+
 @dataclass(frozen=True)
 class TerminationHyperparams:
     """The termination model's settings: ours, since the paper never mentions termination.
@@ -118,6 +131,17 @@ class TerminationHyperparams:
     lr: float = 1e-3
     batches_per_episode: int = 20
     batch_size: int = 64
+
+
+# The termination model's step size and updates per episode, per domain: chosen by `paperlib
+# check-termination` (tuning.best_termination: the lowest held-out Brier score on tuning seeds among
+# tuning.TERMINATION_CHECK, the first of which these settings were before the check), committed as
+# outputs/tuning/termination_<env>.csv; tests/test_planning.py checks these are its best.
+TERMINATION: dict[str, TerminationHyperparams] = {
+    "CartPole-v1": TerminationHyperparams(lr=1e-2, batches_per_episode=100),
+    "Acrobot-v1": TerminationHyperparams(lr=1e-2, batches_per_episode=20),
+    "LunarLander-v3": TerminationHyperparams(lr=1e-3, batches_per_episode=20),
+}
 
 
 @dataclass(frozen=True)
@@ -136,10 +160,13 @@ class PlanningConfig:
     first_run: int = 0  # runs first_run … first_run + runs − 1 (a block of a sweep), each with its own seed
     critic_lr: float | None = None  # None: as ``step_sizes`` says
     step_sizes: str = "domain"  # domain: experiments.CRITIC_LR for every learner; per_learner: LEARNER_CRITIC_LR
-    reward_lr: float | None = None  # None: the appendix value
-    termination: TerminationHyperparams = field(default_factory=TerminationHyperparams)
+    reward_lr: float | None = None  # None: REWARD_LR of env_id
+    termination: TerminationHyperparams | None = None  # None: TERMINATION of env_id
     hyperparams: ControlHyperparams | None = None  # None: the appendix column of env_id
     device: str = "cpu"  # where the population's tensors live (the environments run on the host)
+    # The n = 1 control's variants on the run axis (CONTROL_VARIANTS; critic one_step, n = 1 only), slot j
+    # of variant j // runs: ("none",) is the plain critic.
+    real: tuple[str, ...] = ("none",)
 
     def __post_init__(self) -> None:
         check_env_id(self.env_id)
@@ -158,14 +185,25 @@ class PlanningConfig:
             raise param.fail(list(self.horizons), "critic 'model_free' (TD(0)) has no horizon: expected [0]")
         if self.critic != "model_free" and (min(self.horizons) < 1 or len(set(self.horizons)) < len(self.horizons)):
             raise param.fail(list(self.horizons), f"critic {self.critic!r} needs distinct horizons >= 1")
+        object.__setattr__(self, "real", tuple(self.real))
+        real = Param("real", "list[str]", "", CONTROL_VARIANTS)
+        real.check(list(self.real))
+        if len(set(self.real)) < len(self.real):
+            raise real.fail(list(self.real), "values must be distinct")
+        if self.real != ("none",) and (self.critic != "one_step" or self.horizons != (1,)):
+            raise real.fail(list(self.real), "the n = 1 control is of critic 'one_step' at horizons [1] only")
 
     @property
     def hp(self) -> ControlHyperparams:
         return self.hyperparams or APPENDIX[self.env_id]
 
     def slot_horizons(self) -> torch.Tensor:
-        """The horizon of every run slot, (len(horizons) · runs,)."""
-        return torch.tensor(self.horizons, device="cpu").repeat_interleave(self.runs)
+        """The horizon of every run slot, (len(real) · len(horizons) · runs,)."""
+        return torch.tensor(self.horizons, device="cpu").repeat_interleave(self.runs).repeat(len(self.real))
+
+    def slot_real(self) -> list[str]:
+        """The n = 1 control variant of every run slot."""
+        return [v for v in self.real for _ in range(len(self.horizons) * self.runs)]
 
     def slot_critic_lrs(self) -> float | list[float]:
         """The critic step size of every run slot: the domain's, or each learner's own (``step_sizes``)."""
@@ -177,7 +215,7 @@ class PlanningConfig:
 
     def slot_seeds(self) -> list[int]:
         """Run r has the same seed at every horizon (and in every critic's population): paired runs."""
-        return run_seeds(self.seed, self.runs, self.first_run) * len(self.horizons)
+        return run_seeds(self.seed, self.runs, self.first_run) * (len(self.horizons) * len(self.real))
 
 
 class PlanningExperiment(PopulationExperiment):
@@ -196,13 +234,13 @@ class PlanningExperiment(PopulationExperiment):
         self.cfg = cfg
         hp = cfg.hp
         seeds = list(seeds) if seeds is not None else cfg.slot_seeds()
-        if len(seeds) != len(cfg.horizons) * cfg.runs:
+        if len(seeds) != len(cfg.real) * len(cfg.horizons) * cfg.runs:
             raise ValueError(
                 f"parameter 'seeds' has {len(seeds)} values: expected one per run slot "
-                f"({len(cfg.horizons)} horizons x {cfg.runs} runs)"
+                f"({len(cfg.real)} variants x {len(cfg.horizons)} horizons x {cfg.runs} runs)"
             )
         lr = critic_lr if critic_lr is not None else cfg.slot_critic_lrs()
-        super().__init__(cfg.env_id, seeds, hp, lr, cfg.device)
+        super().__init__(cfg.env_id, seeds, hp, lr, cfg.device, pad_episodes=True)
         self.horizon = cfg.slot_horizons()
         self._own_horizon = (self.horizon[:, None] - 1).to(self.device)  # sent once: measure reads by it
         d, A = self.envs.obs_dim, self.envs.n_actions
@@ -218,14 +256,14 @@ class PlanningExperiment(PopulationExperiment):
             }
             self.models = {"transition": build[kind]()}
         if kind is not None and cfg.critic not in TRUE_RT_CRITICS:
-            th = cfg.termination
+            th = cfg.termination or TERMINATION[cfg.env_id]
             self.models |= {
                 "reward": RewardModel(
                     self.streams,
                     d,
                     A,
                     hp.reward_hidden,
-                    cfg.reward_lr or hp.reward_lr,
+                    cfg.reward_lr or REWARD_LR[cfg.env_id],
                     hp.reward_batches_per_episode,
                     hp.reward_batch_size,
                 ),
@@ -235,12 +273,23 @@ class PlanningExperiment(PopulationExperiment):
             }
         n = self.horizon if cfg.critic != "model_free" else 1
         true = true_dynamics(cfg.env_id) if cfg.critic in TRUE_RT_CRITICS else None
-        self.target_fn = critic_target(cfg.critic, self.agent, n, cfg.rollouts, cfg.bootstrap, **self.models, true=true)
+        real = None
+        if cfg.real != ("none",):
+            parts = [[part in v.split("+") for part in REAL_PARTS] for v in cfg.slot_real()]
+            real = torch.tensor(parts, dtype=torch.bool, device="cpu").to(self.device)
+        self.target_fn = critic_target(
+            cfg.critic, self.agent, n, cfg.rollouts, cfg.bootstrap, **self.models, true=true, real=real
+        )
 
     @torch.no_grad()
     def measure(self, ep: Episodes) -> dict[str, torch.Tensor]:
         """Per run, on the episode just played (before anything trains on it): the critic's value
-        scale against the true discounted returns, and each model's held-out error."""
+        against the true discounted return on the states it visited, and each model's held-out error:
+        the reward model's squared error beside the variance of the episode's rewards (what predicting
+        their mean would score), mixed by the termination model's P̂ as a target mixes it and, apart,
+        given the real outcome (its two heads' own error); the termination model's Brier score beside
+        the episode's terminal rate, its mean probability and AUROC; the transition model's error at
+        the run's own n."""
         mask = ep.step_mask()
         T = mask.sum(1).clamp(min=1)
         states = ep.obs[:, :-1]
@@ -252,12 +301,17 @@ class PlanningExperiment(PopulationExperiment):
         if "reward" not in self.models:
             return out | self._transition_error(ep)
         nxt = ep.obs[:, 1:]
-        r_hat = self.models["reward"].predict(states, ep.actions, nxt)
-        out["reward_mse"] = time_sum((r_hat - ep.rewards) ** 2, mask) / T
         p = self.models["termination"].predict(nxt)
+        r_hat = self.models["reward"].predict(states, ep.actions, nxt, p)
+        r_mean = time_sum(ep.rewards, mask) / T
+        out["reward_mse"] = time_sum((r_hat - ep.rewards) ** 2, mask) / T
         y = ep.terminal_step()
+        heads = self.models["reward"].predict(states, ep.actions, nxt, y.float())  # given the real outcome
+        out["reward_heads_mse"] = time_sum((heads - ep.rewards) ** 2, mask) / T
+        out["reward_var"] = time_sum((ep.rewards - r_mean[:, None]) ** 2, mask) / T
         out["termination_brier"] = time_sum((p - y.float()) ** 2, mask) / T
         out["termination_p_mean"] = time_sum(p, mask) / T
+        out["terminal_rate"] = time_sum(y.float(), mask) / T
         out["termination_auroc"] = episode_auroc(p, y, mask)
         return out | self._transition_error(ep)
 
@@ -311,10 +365,11 @@ def run_planning(
     lrs = critic_lr if critic_lr is not None else cfg.slot_critic_lrs()
     lrs = list(lrs) if isinstance(lrs, (list, tuple)) else [lrs] * slots
 
+    control = {"real": cfg.slot_real()} if cfg.real != ("none",) else {}
+
     def rows(episode: int, **columns: Any) -> pd.DataFrame:  # the tidy key columns first
-        return pd.DataFrame(
-            {"env_id": cfg.env_id, "run": run, "episode": episode, "horizon": horizon, "critic": cfg.critic, **columns}
-        )
+        keys = {"env_id": cfg.env_id, "run": run, "episode": episode, "horizon": horizon, "critic": cfg.critic}
+        return pd.DataFrame({**keys, **control, **columns})
 
     returns, diagnostics = [], []
     start = time.perf_counter()
@@ -435,6 +490,38 @@ def run_robustness(primary: PlanningResult, progress: bool = True, **config: Any
     return PlanningResult(*tables, seconds)
 
 
+def run_control(
+    env_id: str, runs: int, episodes: int, seed: int = 0, device: str = "cpu", progress: bool = True
+) -> PlanningResult:
+    """The n = 1 control: the one-step critic at n = 1 in every variant of ``CONTROL_VARIANTS``, one
+    population (variant on the run axis); run r has the seed of run r of every learner of the grid."""
+    cfg = PlanningConfig(
+        env_id=env_id,
+        critic="one_step",
+        horizons=(1,),
+        runs=runs,
+        episodes=episodes,
+        seed=seed,
+        device=device,
+        real=CONTROL_VARIANTS,
+    )
+    return run_planning(cfg, progress)
+
+
+def planning_control(p: "PlanningParams") -> PlanningResult | None:
+    """The control of a notebook run, when ``p.control_runs`` > 0 (else None): ``run_control`` at its episodes."""
+    if not p.control_runs:
+        return None
+    return run_control(p.env_id, p.control_runs, p.episodes, p.seed, resolve_device(p.device))
+
+
+def load_control_runs(out: Path) -> pd.DataFrame | None:
+    """The control's per-run AUCs in ``out`` (``control_runs.csv``: as a notebook run or `paperlib control`
+    wrote it), or None."""
+    path = out / "control_runs.csv"
+    return pd.read_csv(path) if path.exists() else None
+
+
 def planning_order(table: pd.DataFrame) -> pd.DataFrame:
     """Rows of a returns or diagnostics table by critic (in CRITICS order), horizon, episode, run."""
     return ordered(table, ["critic", "horizon", "episode", "run"], {"critic": ALL_CRITICS}) if len(table) else table
@@ -453,6 +540,7 @@ class PlanningParams(NotebookParams):
     bootstrap: str
     device: str
     robustness: bool
+    control_runs: int
     first_run: int
     from_sweep: bool
 
@@ -480,8 +568,10 @@ def _planning_blocks(p: PlanningParams, runs_per_task: int) -> list[Block]:
         cost = sum(1 + n if critic in PLANNING_CRITICS else 1 for n in horizons)  # rollouts grow with n
         name = critic if critic == "model_free" else f"{critic}-n{'_'.join(map(str, horizons))}"
         for first, count in run_blocks(p.runs, runs_per_task):
-            # A block runs the primary protocol only; the robustness learners run in the merge, over all runs.
+            # A block runs the primary protocol only; the robustness learners and the n = 1 control run in
+            # the merge, over all runs (a preset without a control gives its blocks no such parameter).
             params = {**learner, "first_run": first, "runs": count, "robustness": False}
+            params |= {"control_runs": 0} if p.control_runs else {}
             blocks.append(Block(params, tables, count * p.episodes * cost, f"{name}-runs{first}-{first + count - 1}"))
     return blocks
 
@@ -524,6 +614,13 @@ SPEC = PlanningSpec(
             "bool",
             "also run every learner at its own tuned step size (needs the tuned horizons 1, 3, 10)",
         ),
+        Param(
+            "control_runs",
+            "int",
+            "runs of the n = 1 control (the one-step critic with its learned parts replaced by the real ones); "
+            "0: read what `paperlib control` wrote, if anything",
+            minimum=0,
+        ),
         *BLOCK_PARAMS,
     ),
     presets={
@@ -538,6 +635,7 @@ SPEC = PlanningSpec(
             bootstrap="gamma_n",
             device="cpu",
             robustness=True,
+            control_runs=2,
             first_run=0,
             from_sweep=False,
         ),
@@ -551,6 +649,7 @@ SPEC = PlanningSpec(
             bootstrap="gamma_n",
             device="cpu",
             robustness=True,
+            control_runs=10,
             first_run=0,
             from_sweep=False,
         ),
@@ -564,6 +663,7 @@ SPEC = PlanningSpec(
             bootstrap="gamma_n",
             device="cpu",
             robustness=False,
+            control_runs=0,
             first_run=0,
             from_sweep=False,
         ),

@@ -53,7 +53,8 @@ def prediction_errors(model: OneStepModel | MultiStepModel, ep: Episodes, horizo
     return HorizonErrors(mse=mse, count=count)
 
 
-RewardFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]  # R̂(s, a, s'): (R, N) each
+# R̂(s, a, s', P(s' terminal)): (R, N) each; p is None in a rollout without a termination model
+RewardFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None], torch.Tensor]
 TerminalFn = Callable[[torch.Tensor], torch.Tensor]  # P̂(s' terminal): (R, N, d) -> (R, N)
 NextStateFn = Callable[[int, list, list], torch.Tensor]  # (i, [ŝ₀…ŝᵢ], [a₀…aᵢ]) -> ŝᵢ₊₁
 
@@ -68,6 +69,20 @@ class Rollout:
     alive: torch.Tensor  # (R, n+1, N): ∏_{j=1..i}(1 − P̂(ŝⱼ terminal)), alive₀ = 1; ones without a termination model
 
 
+@dataclass
+class RealStep:
+    """The real first step of each rollout, where a run's slot asks for it: the sampled transition's s′,
+    r and terminal flag from the buffer (the n = 1 control of ``02_planning``)."""
+
+    next_state: torch.Tensor  # (R, N, d) the buffer's s′
+    reward: torch.Tensor  # (R, N) its r
+    terminal: torch.Tensor  # (R, N) bool: s′ is terminal
+    use: torch.Tensor  # (R, 3) bool per run slot: real s′, real r, real terminal flag (REAL_PARTS' order)
+
+
+REAL_PARTS = ("s", "r", "done")  # the learned parts of a one-step model-based target a RealStep can replace
+
+
 @torch.no_grad()
 def policy_rollout(
     next_state: NextStateFn,
@@ -79,22 +94,33 @@ def policy_rollout(
     key: tuple,
     reward: RewardFn | None = None,
     terminal: TerminalFn | None = None,
+    real: RealStep | None = None,
 ) -> Rollout:
-    """ŝᵢ₊₁ = ``next_state(i, …)``, r̂ᵢ = R̂(ŝᵢ, aᵢ, ŝᵢ₊₁), aᵢ₊₁ ~ π(·|ŝᵢ₊₁), for i = 0…n−1.
+    """ŝᵢ₊₁ = ``next_state(i, …)``, pᵢ₊₁ = P̂(ŝᵢ₊₁ terminal), r̂ᵢ = R̂(ŝᵢ, aᵢ, ŝᵢ₊₁, pᵢ₊₁), aᵢ₊₁ ~ π(·|ŝᵢ₊₁),
+    for i = 0…n−1.
 
     Action aᵢ is drawn with the counters (*key, i), so every sampler given the same key draws
     the same uniform numbers for the same (run, rollout, batch element, step): variants are
-    compared with common random numbers.
+    compared with common random numbers. With ``real``, step 0's ŝ₁, r̂₀ and P̂(ŝ₁ terminal) are
+    the buffer's where a run's slot asks for them (the learned ones are computed and discarded:
+    a selection, so the real values pass through bit for bit).
     """
     states, actions = [state], [action]
     dev = action.device
     rewards, alive = [], [torch.ones(action.shape, device=dev)]
     for i in range(n):
         nxt = next_state(i, states, actions)
-        if reward is not None:
-            rewards.append(reward(states[i], actions[i], nxt))
+        use = real.use[:, None] if real is not None and i == 0 else None
+        if use is not None:
+            nxt = torch.where(use[..., 0, None], real.next_state, nxt)
+        p = None
         if terminal is not None:
-            alive.append(alive[-1] * (1 - terminal(nxt)))
+            p = terminal(nxt)
+            p = p if use is None else torch.where(use[..., 2], real.terminal.float(), p)
+            alive.append(alive[-1] * (1 - p))
+        if reward is not None:
+            r = reward(states[i], actions[i], nxt, p)
+            rewards.append(r if use is None else torch.where(use[..., 1], real.reward, r))
         states.append(nxt)
         actions.append(streams.categorical(policy(nxt), key[0], *key[1:], i + 1))
     R, N = action.shape
@@ -116,10 +142,11 @@ def sample_one_step(
     key: tuple,
     reward: RewardFn | None = None,
     terminal: TerminalFn | None = None,
+    real: RealStep | None = None,
 ) -> Rollout:
     """ŝᵢ₊₁ = T̂¹(ŝᵢ, aᵢ), aᵢ₊₁ ~ π(·|ŝᵢ₊₁) (Section 3.1): each prediction is fed back as the next input."""
     return policy_rollout(
-        lambda i, s, a: model.predict(s[i], a[i]), policy, state, action, n, streams, key, reward, terminal
+        lambda i, s, a: model.predict(s[i], a[i]), policy, state, action, n, streams, key, reward, terminal, real
     )
 
 
@@ -133,6 +160,7 @@ def sample_multi_step(
     key: tuple,
     reward: RewardFn | None = None,
     terminal: TerminalFn | None = None,
+    real: RealStep | None = None,
 ) -> Rollout:
     """ŝᵢ₊₁ = T̂ⁱ⁺¹(s₀, a₀…aᵢ), aᵢ₊₁ ~ π(·|ŝᵢ₊₁) (Section 3.2, Algorithm 1): never feeds a prediction back
     as input, and step i evaluates the one network T̂ⁱ⁺¹ it needs."""
@@ -148,4 +176,5 @@ def sample_multi_step(
         key,
         reward,
         terminal,
+        real,
     )

@@ -17,7 +17,7 @@ are compared on the same environments and initial networks. No reported run uses
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -28,7 +28,7 @@ from ..config import APPENDIX, Param, repo_root
 from ..util.rng import run_seeds
 from .experiments import CRITIC_LR, DOMAIN_EPISODES, TUNING_SEED
 from .planning import CRITICS
-from .planning_experiment import LEARNER_CRITIC_LR, PlanningConfig, populations, run_planning
+from .planning_experiment import LEARNER_CRITIC_LR, PlanningConfig, TerminationHyperparams, populations, run_planning
 
 
 @dataclass(frozen=True)
@@ -168,22 +168,29 @@ def step_size_table(env_id: str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-REWARD_CHECK_LRS = (0.1, 0.01, 0.001)  # the appendix's 0.1 (Cart Pole, Acrobot) and two smaller ones
 REWARD_CHECK_RUNS = 4
+
+
+def reward_check_lrs(env_id: str) -> tuple[float, ...]:
+    """The reward step sizes the check compares on ``env_id``: the appendix's, and 10⁻², 10⁻³, 10⁻⁴."""
+    return tuple(sorted({APPENDIX[env_id].reward_lr, 1e-2, 1e-3, 1e-4}, reverse=True))
 
 
 def reward_lr_check(
     env_id: str,
-    lrs: Sequence[float] = REWARD_CHECK_LRS,
+    lrs: Sequence[float] | None = None,
     episodes: int | None = None,
     runs: int = REWARD_CHECK_RUNS,
     progress: bool = True,
 ) -> pd.DataFrame:
-    """Does the appendix's reward step size train under Adam? The reward model's held-out error
-    (on each episode before it trains on it) at each step size, one-step planning at n = 1, tuning seeds."""
+    """The reward model's step size under Adam (the appendix gives one, not its optimiser): the reward
+    model's held-out squared error (on each episode before it trains on it) at each of ``lrs`` (None:
+    ``reward_check_lrs``), one-step planning at n = 1, tuning seeds, every value on the same seeds.
+    ``best_reward_lr`` reads the result; ``reward_var`` is what predicting each episode's mean reward
+    would score."""
     episodes = episodes or DOMAIN_EPISODES["quick"][env_id] // 2
     rows = []
-    for lr in lrs:
+    for lr in lrs or reward_check_lrs(env_id):
         cfg = PlanningConfig(
             env_id=env_id,
             critic="one_step",
@@ -200,7 +207,9 @@ def reward_lr_check(
                 "env_id": env_id,
                 "reward_lr": lr,
                 "appendix": lr == APPENDIX[env_id].reward_lr,
+                "reward_heads_mse_second_half": late["reward_heads_mse"].mean(),
                 "reward_mse_second_half": late["reward_mse"].mean(),
+                "reward_var_second_half": late["reward_var"].mean(),
                 "reward_mse_max": d["reward_mse"].max(),
                 "finite": bool(np.isfinite(d["reward_mse"]).all()),
                 "episodes": episodes,
@@ -209,6 +218,102 @@ def reward_lr_check(
             }
         )
     return pd.DataFrame(rows)
+
+
+def best_reward_lr(check: pd.DataFrame) -> float:
+    """The rule: the step size whose reward heads' held-out error (given each transition's real outcome)
+    over the second half of the episodes is lowest, among those whose error stayed finite (a tie: the
+    appendix's). It replaced, before any reported run, a rule on the error mixed by the termination
+    model's P̂, which on Lunar Lander is mostly that model's uncertainty at the ±100 terminal steps, the
+    same at every reward step size (its pick, 10⁻³ there, is kept in docs/planning.md)."""
+    ok = check[check["finite"]].sort_values(["reward_heads_mse_second_half", "appendix"], ascending=[True, False])
+    return float(ok["reward_lr"].iloc[0])
+
+
+TERMINATION_CHECK = ((1e-3, 20), (1e-2, 20), (1e-3, 100), (1e-2, 100))  # (step size, batches per episode)
+
+
+def termination_check(
+    env_id: str,
+    settings: Sequence[tuple[float, int]] = TERMINATION_CHECK,
+    episodes: int | None = None,
+    runs: int = REWARD_CHECK_RUNS,
+    progress: bool = True,
+) -> pd.DataFrame:
+    """The termination model's step size and updates per episode (the paper has no termination model):
+    its held-out Brier score (on each episode before it trains on it) beside the episode's terminal rate
+    (a constant prediction of that rate scores about the rate), one-step planning at n = 1, tuning seeds,
+    every setting on the same seeds. ``best_termination`` reads the result."""
+    episodes = episodes or DOMAIN_EPISODES["quick"][env_id] // 2
+    rows = []
+    for lr, batches in settings:
+        cfg = PlanningConfig(
+            env_id=env_id,
+            critic="one_step",
+            horizons=(1,),
+            runs=runs,
+            episodes=episodes,
+            termination=replace(TerminationHyperparams(), lr=lr, batches_per_episode=batches),
+            seed=TUNING_SEED,
+        )
+        d = run_planning(cfg, progress).diagnostics
+        late = d[d["episode"] >= episodes // 2]
+        rows.append(
+            {
+                "env_id": env_id,
+                "lr": lr,
+                "batches_per_episode": batches,
+                "ours_before": (lr, batches) == TERMINATION_CHECK[0],
+                "brier_second_half": late["termination_brier"].mean(),
+                "terminal_rate_second_half": late["terminal_rate"].mean(),
+                "auroc_second_half": late["termination_auroc"].mean(),
+                "episodes": episodes,
+                "runs": runs,
+                "seed": TUNING_SEED,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def best_termination(check: pd.DataFrame) -> tuple[float, int]:
+    """The rule, fixed before the check ran: the setting with the lowest held-out Brier score over the
+    second half of the episodes (a tie: the setting used before the check)."""
+    best = check.sort_values(["brier_second_half", "ours_before"], ascending=[True, False]).iloc[0]
+    return float(best["lr"]), int(best["batches_per_episode"])
+
+
+def termination_path(env_id: str) -> Path:
+    """Where the committed termination check of one domain lives."""
+    return tuning_dir() / f"termination_{env_id}.csv"
+
+
+def model_settings(env_id: str) -> pd.DataFrame:
+    """The reward and termination models' settings on ``env_id`` beside the appendix's, where it gives one."""
+    from .planning_experiment import REWARD_LR, TERMINATION
+
+    hp, th = APPENDIX[env_id], TERMINATION[env_id]
+    rows = [
+        ("reward model: optimiser", "not given", "Adam"),
+        ("reward model: step size", hp.reward_lr, REWARD_LR[env_id]),
+        (
+            "reward model: hidden units, batches per episode x size",
+            f"{hp.reward_hidden}, {hp.reward_batches_per_episode} x {hp.reward_batch_size}",
+            f"the appendix's; {hp.reward_batch_size} of each kind of transition",
+        ),
+        ("termination model: step size", "no termination model", th.lr),
+        (
+            "termination model: batches per episode x size",
+            "no termination model",
+            f"{th.batches_per_episode} x ({th.batch_size} terminal + {th.batch_size} other)",
+        ),
+    ]
+    return pd.DataFrame(rows, columns=["setting", "appendix", "here"])
+
+
+def termination_evidence(env_id: str) -> pd.DataFrame:
+    """The committed termination check of ``env_id`` (``termination_path``), if any."""
+    path = termination_path(env_id)
+    return pd.read_csv(path) if path.exists() else pd.DataFrame()
 
 
 def reward_lr_path(env_id: str) -> Path:

@@ -6,7 +6,17 @@ import numpy as np
 import pandas as pd
 
 from .claims import SCOPES, long_horizons
-from .stats import CURVE_RESAMPLES, bootstrap_ci, interval_table, iqm, performance_profile, seed_of
+from .stats import (
+    CURVE_RESAMPLES,
+    LEVEL,
+    bootstrap_ci,
+    interval_table,
+    iqm,
+    performance_profile,
+    resample_counts,
+    seed_of,
+    studentized_bounds,
+)
 
 
 def area_under_curve(errors: pd.DataFrame) -> pd.DataFrame:
@@ -183,3 +193,107 @@ def diagnostics_summary(diagnostics: pd.DataFrame) -> pd.DataFrame:
     out = late.groupby(["env_id", "critic", "horizon"])[cols].mean().reset_index()
     out["value_over_return"] = out["value_mean"] / out["return_mean"]
     return out
+
+
+def components_runs(diagnostics: pd.DataFrame) -> pd.DataFrame:
+    """Per (env, learner, run), over the second half of its episodes, how each learned part did on the
+    episodes it had not trained on: the critic's value bias (mean Q(sₜ, aₜ) minus the mean true discounted
+    return of the same states, and that over |the return|); the reward model's squared error over the
+    rewards' variance (1: no better than each episode's mean reward; NaN where the rewards do not vary,
+    Cart Pole's, then ``reward_mse`` alone says it); the termination model's Brier skill (1 − Brier over
+    that of predicting the terminal rate; 1 is perfect, 0 no better than the rate), its mean probability
+    over the terminal rate (1: calibrated on average) and AUROC; the transition model's error at the
+    learner's own n. Learners without a model have only the value columns."""
+    keys = ["env_id", "critic", *(["real"] if "real" in diagnostics else []), "horizon", "run"]
+    late = second_half(diagnostics)
+    g = late.groupby(keys)
+    out = pd.DataFrame({"value_bias": g["value_mean"].mean() - g["return_mean"].mean()})
+    out["value_bias_fraction"] = out["value_bias"] / g["return_mean"].mean().abs()
+    if "reward_mse" in late:
+        out["reward_mse"] = g["reward_mse"].mean()
+        var = g["reward_var"].mean()
+        out["reward_error_over_variance"] = (out["reward_mse"] / var).where(var > 0)
+        rate = g["terminal_rate"].mean()
+        out["termination_brier_skill"] = 1 - g["termination_brier"].mean() / (rate * (1 - rate))
+        out["termination_p_over_rate"] = g["termination_p_mean"].mean() / rate
+        out["termination_auroc"] = g["termination_auroc"].mean()
+    if "transition_mse" in late:
+        out["transition_mse"] = g["transition_mse"].mean()
+    return out.reset_index()
+
+
+# --------------------------------------------------------------------------------------------
+# The n = 1 control of 02_planning: the one-step critic with its learned parts replaced by the real ones.
+# --------------------------------------------------------------------------------------------
+CONTROL_REFERENCE = "s+r+done"  # every part real: TD(0)'s target
+
+
+def control_auc(returns: pd.DataFrame) -> pd.DataFrame:
+    """Per (env, variant of real parts, run), the return AUC: the mean over episodes."""
+    keys = ["env_id", "real", "run"]
+    return returns.groupby(keys, as_index=False)["return"].mean().rename(columns={"return": "auc"})
+
+
+def control_ladder(auc_runs: pd.DataFrame, resamples: int = CURVE_RESAMPLES) -> pd.DataFrame:
+    """Per (env, variant): its mean return AUC and its gap to every part real (TD(0)'s target), paired by
+    run, with a 95% studentized bootstrap interval, and the gap as a fraction of |AUC(TD(0))|: how much of
+    the model-based critic's shortfall at n = 1 the parts still learned cost."""
+    rows = []
+    for env_id, a in auc_runs.groupby("env_id"):
+        wide = a.pivot(index="run", columns="real", values="auc")
+        ref = wide[CONTROL_REFERENCE]
+        for variant in wide.columns:
+            gap = (wide[variant] - ref).to_numpy(dtype=float)
+            if np.all(gap == gap[0]):
+                low = high = float(gap[0])
+            else:
+                counts = resample_counts(len(gap), resamples, seed_of(env_id, variant))
+                lo, hi = studentized_bounds(gap[:, None], counts, LEVEL)
+                low, high = float(lo[0]), float(hi[0])
+            learned = [p for p in ("s", "r", "done") if p not in variant.split("+")]
+            rows.append(
+                {
+                    "env_id": env_id,
+                    "real": variant,
+                    "learned": " + ".join(learned) or "nothing",
+                    "auc": float(wide[variant].mean()),
+                    "gap": float(gap.mean()),
+                    "gap_low": low,
+                    "gap_high": high,
+                    "gap_fraction": float(gap.mean() / abs(ref.mean())),
+                    "runs": len(gap),
+                }
+            )
+    order = {v: i for i, v in enumerate(("none", "s", "r", "done", "s+r", "s+done", "r+done", "s+r+done"))}
+    out = pd.DataFrame(rows)
+    return out.sort_values(["env_id", "real"], key=lambda c: c.map(order) if c.name == "real" else c).reset_index(
+        drop=True
+    )
+
+
+# The learners that compute the same estimator: TD(0) is the n-step return at n = 1, and at n = 1 the
+# one-step and the multi-step critic both plan with one network of one step.
+IDENTITY_PAIRS = ((("model_free", 0), ("model_free_nstep", 1)), (("one_step", 1), ("multi_step", 1)))
+
+
+def identity_pairs(auc_runs: pd.DataFrame) -> pd.DataFrame:
+    """Per domain and pair of ``IDENTITY_PAIRS`` present: the runs whose return AUC is the same float in
+    both learners, of the runs both have, and the largest difference."""
+    rows = []
+    for env_id, a in auc_runs.groupby("env_id"):
+        for first, second in IDENTITY_PAIRS:
+            x, y = (a[(a["critic"] == c) & (a["horizon"] == n)].set_index("run")["auc"] for c, n in (first, second))
+            common = x.index.intersection(y.index)
+            if len(common):
+                d = (x[common] - y[common]).abs()
+                rows.append(
+                    {
+                        "env_id": env_id,
+                        "learner": f"{first[0]} n={first[1]}",
+                        "same estimator as": f"{second[0]} n={second[1]}",
+                        "runs equal": int((d == 0).sum()),
+                        "runs": len(common),
+                        "largest difference": float(d.max()),
+                    }
+                )
+    return pd.DataFrame(rows)

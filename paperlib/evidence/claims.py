@@ -37,7 +37,7 @@ import pandas as pd
 from .stats import LEVEL, RESAMPLES, crossed_bounds, resample_counts, seed_of, studentized_bounds
 
 MIN_UNITS = 3  # fewer units give no interval estimate
-VERDICTS = ("holds", "undecided", "contradicted", "not testable", "missing")
+VERDICTS = ("holds", "undecided", "contradicted", "confounded", "not testable", "missing")
 COLUMNS = [
     "notebook",
     "claim_id",
@@ -685,6 +685,20 @@ def _inverted_u(env_id: str, learners: Learners) -> Sample | BestOf:
     )
 
 
+def _curvature(learners: Learners, critic: str, hs: list[int]) -> np.ndarray:
+    """Per run: the mean AUC over the interior horizons minus the mean of the two ends' (> 0: a hump)."""
+    interior = np.mean([learners.runs(critic, n) for n in hs[1:-1]], axis=0)
+    return interior - (learners.runs(critic, hs[0]) + learners.runs(critic, hs[-1])) / 2
+
+
+def _model_inverted_u(env_id: str, learners: Learners) -> Sample:
+    hs = sorted(set(learners.horizons("multi_step")) & set(learners.horizons("model_free_nstep")))
+    if len(hs) < 3:
+        return Sample(np.array([]), "needs at least 3 horizons of both the multi-step critic and the n-step return")
+    diff = _curvature(learners, "multi_step", hs) - _curvature(learners, "model_free_nstep", hs)
+    return Sample(diff, f"interior n = {hs[1:-1]}; ends n = {hs[0]}, {hs[-1]}")
+
+
 _PLANNING_SENTENCE = (
     "planning with the multi-step model was clearly more effective than model-free baselines, "
     "and outperformed the one-step model except in the Acrobot domain and for small values of "
@@ -827,7 +841,96 @@ PLANNING = (
         why="intersection-union: the best interior n* (Bonferroni over the interior horizons) must beat both ends; "
         "the estimate is the smaller of its two mean differences, not a mean of per-run minima",
     ),
+    _planning_claim(
+        "inverted_u_beyond_nstep",
+        "[not the paper's claim] The paper explains its inverted U by model error: 'for very large prediction "
+        "horizon look-aheads can be misleading due to large error'. The n-step return from real experience has "
+        "no model and its own trade-off in n.",
+        "the multi-step critic's hump in n exceeds the n-step return's",
+        "per run: [mean AUC over interior n - mean AUC at the two ends] of multi_step minus that of the n-step return",
+        ">",
+        ("multi_step", "model_free_nstep"),
+        _model_inverted_u,
+        why="the curvature of each critic's AUC in n, without choosing a best n, paired by run: what the model adds "
+        "to an inverted U that real n-step returns show too (an undecided or contradicted row: the hump is not "
+        "specific to the model)",
+    ),
 )
+
+# The n = 1 control (02_planning's "control_runs": env_id, real, run, auc). At n = 1 the one-step critic
+# computes TD(0)'s estimator with learned next state, reward and termination; the variant with all three
+# real ("s+r+done") is TD(0), bit for bit. The rule, fixed before the control's data after the fix: it
+# passes on a domain when the all-learned critic's mean return AUC is at least TD(0)'s minus
+# CONTROL_TOLERANCE of |TD(0)'s|. Where it fails, a comparison of a model-based critic with a
+# model-free learner measures the learned parts as well as the model: the verdict that has the
+# model-based critic lose ("contradicted" of a ">" claim, "holds" of a "<" one: one-step planning
+# below model-free) is "confounded", naming the part whose real counterpart alone recovers the most.
+CONTROL_TOLERANCE = 0.10
+CONTROL_REAL_ALL = "s+r+done"
+CONTROL_PARTS = {"s": "transition model (next state)", "r": "reward model", "done": "termination model"}
+MODEL_VS_MODEL_FREE = tuple(
+    f"planning.{c}"
+    for c in (
+        "multi_beats_td0",
+        "multi_beats_nstep",
+        "multi_beats_best_model_free",
+        "one_step_below_td0",
+        "one_step_below_nstep",
+        "one_step_best_beats_td0",
+        "one_step_best_beats_best_model_free",
+    )
+)
+
+
+@dataclass(frozen=True)
+class ControlResult:
+    """A domain's n = 1 control: the all-learned critic's gap to TD(0) as a fraction of |TD(0)|."""
+
+    env_id: str
+    fraction: float
+    passed: bool
+    costliest: str  # the learned part whose real counterpart alone recovers the most
+    runs: int
+
+    @property
+    def detail(self) -> str:
+        how = "passes" if self.passed else "fails"
+        text = (
+            f"n = 1 control {how}: the one-step critic's return AUC at n = 1 is TD(0)'s {self.fraction:+.1%} of "
+            f"|TD(0)'s| ({self.runs} runs; at least -{CONTROL_TOLERANCE:.0%} passes)"
+        )
+        return text if self.passed else f"{text}; its costliest learned part: {CONTROL_PARTS[self.costliest]}"
+
+
+def control_results(control_runs: pd.DataFrame) -> dict[str, ControlResult]:
+    """The rule above, per domain of ``control_runs``."""
+    out = {}
+    for env_id, a in control_runs.groupby("env_id"):
+        w = wide(a, ["run"], ["real"], "auc", f"control_runs of {env_id}")
+        ref = float(w[CONTROL_REAL_ALL].mean())
+        fraction = float((w["none"] - w[CONTROL_REAL_ALL]).mean()) / abs(ref)
+        costliest = max(CONTROL_PARTS, key=lambda part: float(w[part].mean()))
+        out[env_id] = ControlResult(env_id, fraction, fraction >= -CONTROL_TOLERANCE, costliest, len(w))
+    return out
+
+
+def _confound(table: pd.DataFrame, tables: Tables) -> pd.DataFrame:
+    """02_planning's rows comparing a model-based critic with model-free learning, with the domain's n = 1
+    control in their detail; the verdict that has the model-based critic lose becomes "confounded" where
+    the control fails."""
+    if "control_runs" not in tables or table.empty:
+        return table
+    results = control_results(tables["control_runs"])
+    table = table.copy()
+    for i, r in table.iterrows():
+        res = results.get(r["env_id"])
+        if r["claim_id"] not in MODEL_VS_MODEL_FREE or res is None:
+            continue
+        table.at[i, "detail"] = "; ".join(d for d in (r["detail"], res.detail) if isinstance(d, str) and d)
+        loses = "contradicted" if r["direction"] == ">" else "holds"
+        if r["verdict"] == loses and not res.passed:
+            table.at[i, "verdict"], table.at[i, "holds"] = "confounded", False
+    return table
 
 
 # --------------------------------------------------------------------------------------------
@@ -1236,7 +1339,8 @@ def evaluate(notebook: str, tables: Tables, available_only: bool = False, resamp
         if not available_only or all(name in tables for name in c.reads)
     ]
     frames = [f for f in frames if len(f)]  # a claim with no row here (reading B on Acrobot alone)
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=COLUMNS)
+    table = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=COLUMNS)
+    return _confound(table, tables) if notebook == "02_planning" else table
 
 
 def check(notebook: str, numbers: bool = False, **tables: pd.DataFrame) -> str:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Mapping
 
 import pandas as pd
 
@@ -38,7 +39,7 @@ def completeness(base: Path) -> pd.DataFrame:
         jobs = tasks.groupby(["notebook", "job"], sort=False)
         sweep = pd.DataFrame(
             {
-                "tasks done": jobs["status"].agg(lambda s: float((s == "done").sum())),
+                "tasks done": jobs["status"].agg(lambda s: float(s.str.startswith("done").sum())),
                 "tasks": jobs.size().astype(float),
                 "core-hours": jobs["seconds"].sum() / 3600,
             }
@@ -107,13 +108,27 @@ def paper_scale_markdown(table: pd.DataFrame, done: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def with_readme_lines(readme: str, outputs: Path) -> str:
+def with_notes(lines: str, notes: Mapping[str, str]) -> str:
+    """Headline lines ("- **<notebook>** ...") with each notebook's note appended to its line."""
+    out = []
+    for line in lines.splitlines():
+        notebook = line[4:].split("**", 1)[0] if line.startswith("- **") else ""
+        out.append(f"{line} {notes[notebook]}" if notebook in notes else line)
+    return "\n".join(out)
+
+
+def with_readme_lines(readme: str, outputs: Path, notes: Mapping[str, Mapping[str, str]] | None = None) -> str:
     """``readme`` with its quick-preset headlines and its paper-preset lines written from ``outputs``
-    (outputs/: each preset's summaries, claims recomputed from them)."""
+    (outputs/: each preset's summaries, claims recomputed from them), each notebook's line with its
+    preset's note where ``notes`` (preset -> notebook -> sentence) has one (results of an older engine)."""
+    notes = notes or {}
     quick = report.claims_table(report.load_summaries(Path(outputs) / "quick"))
-    readme = report.with_readme_headlines(readme, quick)
+    lines = with_notes(report.headline_markdown(quick, "quick"), notes.get("quick", {}))
+    head, rest = readme.split(report.HEADLINES_BEGIN, 1)
+    _, tail = rest.split(report.HEADLINES_END, 1)
+    readme = f"{head}{report.HEADLINES_BEGIN}\n{lines}\n{report.HEADLINES_END}{tail}"
     paper = Path(outputs) / "paper"
     text = paper_scale_markdown(report.claims_table(report.load_summaries(paper)), completeness(paper))
     head, rest = readme.split(PAPER_BEGIN, 1)
     _, tail = rest.split(PAPER_END, 1)
-    return f"{head}{PAPER_BEGIN}\n{text}\n{PAPER_END}{tail}"
+    return f"{head}{PAPER_BEGIN}\n{with_notes(text, notes.get('paper', {}))}\n{PAPER_END}{tail}"

@@ -19,8 +19,13 @@ SUMMARIES: dict[str, dict[str, str]] = {
         for name in ("composition_summary", "compounding_error", "bootstrap_fixed_points", "termination")
     },
     "01_accuracy": {"auc_runs": "auc_runs.csv"},
-    # auc_runs_per_learner: the robustness protocol's learners (each its own tuned step size)
-    "02_planning": {"auc_runs": "auc_runs.csv", "auc_runs_per_learner": "auc_runs_per_learner.csv"},
+    # auc_runs_per_learner: the robustness protocol's learners (each its own tuned step size); control_runs:
+    # the n = 1 control's variants
+    "02_planning": {
+        "auc_runs": "auc_runs.csv",
+        "auc_runs_per_learner": "auc_runs_per_learner.csv",
+        "control_runs": "control_runs.csv",
+    },
     "03_breakout": {"episode_errors": "episode_errors.csv"},
     "05_beyond": {"auc_runs": "auc_runs.csv", "planning_auc_runs": "planning_auc_runs.csv"},
 }
@@ -57,6 +62,7 @@ KEYS: dict[tuple[str, str], list[str]] = {
     ("01_accuracy", "auc_runs"): ["env_id", "scope", "model", "horizon", "run"],
     ("02_planning", "auc_runs"): ["env_id", "critic", "horizon", "run"],
     ("02_planning", "auc_runs_per_learner"): ["env_id", "critic", "horizon", "run"],
+    ("02_planning", "control_runs"): ["env_id", "real", "run"],
     ("03_breakout", "episode_errors"): ["seed", "episode", "model", "horizon"],
     ("05_beyond", "auc_runs"): ["env_id", "observe", "scope", "model", "horizon", "run"],
     ("05_beyond", "planning_auc_runs"): ["env_id", "critic", "horizon", "run"],
@@ -104,7 +110,7 @@ def robustness_table(summaries: Mapping[str, Mapping[str, pd.DataFrame]]) -> pd.
     tables = summaries.get("02_planning", {})
     if "auc_runs_per_learner" not in tables:
         return pd.DataFrame(columns=claims.COLUMNS)
-    return claims.evaluate("02_planning", {"auc_runs": tables["auc_runs_per_learner"]})
+    return claims.evaluate("02_planning", {**tables, "auc_runs": tables["auc_runs_per_learner"]})
 
 
 def protocols_side_by_side(table: pd.DataFrame, robust: pd.DataFrame) -> pd.DataFrame:
@@ -270,13 +276,6 @@ def verdict_table(table: pd.DataFrame) -> pd.DataFrame:
 
 
 HEADLINES_BEGIN, HEADLINES_END = "<!-- headlines:begin -->", "<!-- headlines:end -->"
-
-
-def with_readme_headlines(readme: str, table: pd.DataFrame, preset: str = "quick") -> str:
-    """``readme`` with the text between its headline markers written from ``table``."""
-    head, rest = readme.split(HEADLINES_BEGIN, 1)
-    _, tail = rest.split(HEADLINES_END, 1)
-    return f"{head}{HEADLINES_BEGIN}\n{headline_markdown(table, preset)}\n{HEADLINES_END}{tail}"
 
 
 RULE_TEXT = (

@@ -232,3 +232,58 @@ def step_size_figure(evidence: pd.DataFrame, chosen: float | None = None) -> plt
     label_panels(axes)
     fig.tight_layout()
     return fig
+
+
+CONTROL_LABELS = {"s": "s′", "r": "r", "done": "done"}
+
+
+def control_label(real: str) -> str:
+    """A control variant as read: which parts are real ("none": the learned one-step critic)."""
+    if real == "none":
+        return "all learned (one-step, n = 1)"
+    parts = " + ".join(CONTROL_LABELS[p] for p in real.split("+"))
+    return "all real (TD(0))" if real == "s+r+done" else f"real {parts}"
+
+
+def control_figure(ladder: pd.DataFrame) -> plt.Figure:
+    """The n = 1 control: per domain, each variant's return AUC minus that of every part real (TD(0)),
+    mean over runs with a 95% interval, paired by run; a bar short of zero is what the parts still
+    learned in that variant cost."""
+    style()
+    fig, panels = _panels(ladder, 4.6, 3.6)
+    for ax, env_id in panels:
+        d = ladder[ladder["env_id"] == env_id].reset_index(drop=True)
+        y = np.arange(len(d))[::-1]
+        colours = [CRITIC_COLOURS["one_step"] if r == "none" else "#7f7f7f" for r in d["real"]]
+        ax.barh(y, d["gap"], color=colours, alpha=0.7)
+        ax.errorbar(d["gap"], y, xerr=[d["gap"] - d["gap_low"], d["gap_high"] - d["gap"]], fmt="none", color="k")
+        ax.axvline(0, color=CRITIC_COLOURS["model_free"], lw=1)
+        ref = d.loc[d["real"] == "s+r+done", "auc"].iloc[0]
+        ax.axvline(-0.1 * abs(ref), color="#555555", ls=":", lw=1)
+        ax.set_yticks(y, [control_label(r) for r in d["real"]], fontsize=8)
+        ax.set(
+            xlabel="return AUC minus TD(0)'s",
+            title=f"{env_id}: TD(0) {ref:.1f}, {int(d['runs'].iloc[0])} runs\n(dotted: 10% of |TD(0)|)",
+        )
+    label_panels([ax for ax, _ in panels])
+    fig.tight_layout()
+    return fig
+
+
+def swing_figure(scan: pd.DataFrame, sensitivity: pd.DataFrame) -> plt.Figure:
+    """Acrobot: (a) the episode at which runs of the n-step return leave the 500-step limit, by n (median
+    and each run), (b) how much the first action moves the tip's height n steps later."""
+    style()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9.5, 3.4))
+    a.scatter(scan["horizon"], scan["escape"], s=10, color="#7f7f7f", alpha=0.6, label="a run")
+    med = scan.groupby("horizon")["escape"].median()
+    a.plot(med.index, med.values, "o-", color=CRITIC_COLOURS["model_free_nstep"], label="median")
+    a.set(xlabel="n", ylabel="escape episode", title=f"n-step return, {scan['run'].nunique()} runs per n")
+    a.legend(fontsize=7)
+    b.plot(sensitivity["horizon"], sensitivity["height"], "o-", color="#000000")
+    b.set(xlabel="n", ylabel="mean |Δ height(sₙ)|", title="the first action's effect on the height n steps on")
+    for ax in (a, b):
+        integer_ticks(ax)
+    label_panels([a, b])
+    fig.tight_layout()
+    return fig

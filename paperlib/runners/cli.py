@@ -22,7 +22,7 @@ from ..config import (
     results_dir,
 )
 from ..control.planning import CRITICS
-from ..control.tuning import PROTOCOLS, REWARD_CHECK_LRS, REWARD_CHECK_RUNS
+from ..control.tuning import PROTOCOLS, REWARD_CHECK_RUNS
 from . import sweep
 from .execution import NotebookFailed, notebook_specs, one_thread, preset_jobs, run_notebook, specs_by_name
 from .publish import build_site, collect
@@ -97,15 +97,29 @@ def cmd_site(args: argparse.Namespace) -> int:
 
 
 def cmd_headlines(args: argparse.Namespace) -> int:
-    """The README's headline lines of the quick and the paper preset, written from their outputs."""
+    """The README's headline lines of the quick and the paper preset, written from their outputs, and the
+    account of what computed them in each preset's REPORT.md."""
     from ..evidence import progress
     from ..util.results import atomic_write
+    from . import provenance
 
-    readme = Path(args.readme)
-    text = progress.with_readme_lines(readme.read_text(), Path(args.outputs))
+    readme, outputs = Path(args.readme), Path(args.outputs)
+    tables = {preset: provenance.preset_provenance(outputs / preset) for preset in ("quick", "paper")}
+    text = progress.with_readme_lines(readme.read_text(), outputs, readme_notes(tables))
     atomic_write(readme, lambda tmp: tmp.write_text(text))
-    print(f"written: the headlines of {readme}")
+    for preset, table in tables.items():
+        if args.reports and (outputs / preset / "REPORT.md").exists():
+            provenance.write_section(outputs / preset / "REPORT.md", table)
+    reports = ", and what computed each preset's results in its REPORT.md" if args.reports else ""
+    print(f"written: the headlines of {readme}{reports}")
     return 0
+
+
+def readme_notes(tables) -> dict[str, dict[str, str]]:
+    """preset -> notebook -> the README line's note (``provenance.notes``)."""
+    from . import provenance
+
+    return {preset: provenance.notes(table) for preset, table in tables.items()}
 
 
 def _run_job(name: str, job: dict, preset: str, out: Path, log_output: bool) -> float:
@@ -190,9 +204,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(sweep.dry_run_text(tasks, base, workers))
         return 0
-    stale = sweep.stale_tasks(tasks, base)
-    if stale:  # before a cluster starts
-        print(f"paperlib: {sweep.StaleTasks(stale, base)}", file=sys.stderr)
+    mixed = sweep.mixed_jobs(tasks, base)
+    if mixed:  # before a cluster starts
+        print(f"paperlib: {sweep.MixedEngines(mixed, base)}", file=sys.stderr)
         return 2
     client, cluster = sweep.connect(args.scheduler, workers)
     where = f"the scheduler at {args.scheduler}" if args.scheduler else f"a local cluster of {workers} workers"
@@ -248,14 +262,66 @@ def cmd_check_reward_lr(args: argparse.Namespace) -> int:
     print(table.to_string(index=False))
     episodes = int(table["episodes"].iloc[0])
     default = (
-        tuple(args.lrs) == REWARD_CHECK_LRS
-        and args.runs == REWARD_CHECK_RUNS
-        and episodes == DOMAIN_EPISODES["quick"][args.env_id] // 2
+        args.lrs is None and args.runs == REWARD_CHECK_RUNS and episodes == DOMAIN_EPISODES["quick"][args.env_id] // 2
     )
     name = f"reward_lr_{args.env_id}_{episodes}ep_{args.runs}x.csv"
     path = _tuning_output(args, reward_lr_path(args.env_id) if default else None, name)
     save_csv(table, path, vars(args) | {"func": None})
     print(f"written: {path}")
+    return 0
+
+
+def cmd_check_termination(args: argparse.Namespace) -> int:
+    from ..control.tuning import termination_check, termination_path
+    from ..util.results import save_csv
+
+    table = termination_check(args.env_id, runs=args.runs)
+    print(table.to_string(index=False))
+    path = _tuning_output(args, termination_path(args.env_id) if args.runs == REWARD_CHECK_RUNS else None, "")
+    if args.runs != REWARD_CHECK_RUNS:
+        path = path.with_name(f"termination_{args.env_id}_{args.runs}x.csv")
+    save_csv(table, path, vars(args) | {"func": None})
+    print(f"written: {path}")
+    return 0
+
+
+def cmd_scan_acrobot(args: argparse.Namespace) -> int:
+    """The n-step return at every n of the scan on Acrobot, and the first action's effect on the height."""
+    from ..control import swing
+    from ..util.results import save_csv
+
+    out = Path(args.output_dir) if args.output_dir else repo_root() / swing.SCAN_DIR
+    one_thread()
+    returns = swing.horizon_scan(runs=args.runs, episodes=args.episodes)
+    escapes = swing.escape_episodes(returns)
+    sensitivity = swing.height_sensitivity()
+    params = vars(args) | {"func": None, "seed": swing.SCAN_SEED, "horizons": list(swing.SCAN_HORIZONS)}
+    save_csv(escapes, out / "escapes.csv", params)
+    save_csv(sensitivity, out / "sensitivity.csv", params)
+    print(swing.escape_summary(escapes).to_string(index=False))
+    print(swing.scan_correlation(escapes, sensitivity))
+    print(f"written: {out}")
+    return 0
+
+
+def cmd_control(args: argparse.Namespace) -> int:
+    """02_planning's n = 1 control alone, at a preset's episodes, into that preset's job folder (where a
+    notebook run with ``control_runs`` = 0, a merge of the sweep among them, reads it)."""
+    from ..control.planning_experiment import SPEC, run_control
+    from ..evidence.analysis import control_auc, control_ladder
+    from ..util.results import save_csv
+
+    p = SPEC.resolve({"preset": args.preset, "env_id": args.env_id, "output_dir": "unused"})
+    out = results_dir(Path(args.output_dir) if args.output_dir else output_root(), SPEC, args.preset, args.env_id)
+    one_thread()
+    result = run_control(args.env_id, args.runs, p.episodes, p.seed)
+    params = p.as_dict() | {"control_runs": args.runs, "output_dir": str(out)}
+    for name, table in (("control.csv", result.returns), ("control_diagnostics.csv", result.diagnostics)):
+        save_csv(table, out / name, params)
+    runs = control_auc(result.returns)
+    save_csv(runs, out / "control_runs.csv", params, seconds=float(result.seconds["seconds"].sum()))
+    print(control_ladder(runs).round(3).to_string(index=False))
+    print(f"written: {out}")
     return 0
 
 
@@ -345,6 +411,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_head.add_argument(
         "--outputs", default=str(repo_root() / "outputs"), help="the committed outputs (default: the checkout's)"
     )
+    p_head.add_argument(
+        "--reports",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also rewrite each preset's REPORT.md section on what computed its results (default: yes)",
+    )
     p_head.set_defaults(func=cmd_headlines)
     p_sw = sub.add_parser(
         "sweep",
@@ -424,9 +496,9 @@ def build_parser() -> argparse.ArgumentParser:
         "for the default sweep, $PAPERLIB_OUTPUT_ROOT/tuning/ otherwise)",
     )
     p_tune.set_defaults(func=cmd_tune_critic)
-    p_rew = sub.add_parser("check-reward-lr", help="does the appendix's reward step size train under Adam?")
+    p_rew = sub.add_parser("check-reward-lr", help="the reward model's step size under Adam, on tuning seeds")
     p_rew.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)
-    p_rew.add_argument("--lrs", type=float, nargs="+", default=list(REWARD_CHECK_LRS))
+    p_rew.add_argument("--lrs", type=float, nargs="+", help="step sizes (default: the appendix's and 1e-2, 1e-3, 1e-4)")
     p_rew.add_argument("--episodes", type=_positive, help="episodes per run (default: half the tuning budget)")
     p_rew.add_argument("--runs", type=_positive, default=REWARD_CHECK_RUNS)
     p_rew.add_argument(
@@ -435,6 +507,25 @@ def build_parser() -> argparse.ArgumentParser:
         "default check, $PAPERLIB_OUTPUT_ROOT/tuning/ otherwise)",
     )
     p_rew.set_defaults(func=cmd_check_reward_lr)
+    p_term = sub.add_parser("check-termination", help="the termination model's step size and updates, tuning seeds")
+    p_term.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)
+    p_term.add_argument("--runs", type=_positive, default=REWARD_CHECK_RUNS)
+    p_term.add_argument(
+        "--output-dir",
+        help="root of the results (default: the committed outputs/tuning/ for the default check)",
+    )
+    p_term.set_defaults(func=cmd_check_termination)
+    p_scan = sub.add_parser("scan-acrobot", help="Acrobot: the n-step return at n = 1..14 against the swing")
+    p_scan.add_argument("--runs", type=_positive, default=8)
+    p_scan.add_argument("--episodes", type=_positive, default=160)
+    p_scan.add_argument("--output-dir", help="where to write (default: the committed outputs/investigations/)")
+    p_scan.set_defaults(func=cmd_scan_acrobot)
+    p_ctl = sub.add_parser("control", help="02_planning's n = 1 control alone, at a preset's episodes")
+    p_ctl.add_argument("--preset", choices=PRESETS, default="paper")
+    p_ctl.add_argument("--env-id", required=True, choices=CONTROL_ENV_IDS)
+    p_ctl.add_argument("--runs", type=_positive, default=3)
+    p_ctl.add_argument("--output-dir", help="root of the results (default: outputs/, the committed ones)")
+    p_ctl.set_defaults(func=cmd_control)
     return parser
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import nbformat
 
 from ..config import repo_root, results_dir
+from ..util import provenance
 from ..util.results import atomic_write
 
 STAMP = "paperlib"  # the executed notebook's metadata key
@@ -101,6 +102,7 @@ def stamp(executed: Path, source_notebook: Path, preset: str, job: str) -> None:
         "notebook": notebook_stamp(source_notebook),
         "preset": preset,
         "job": job,
+        **provenance.record(repo_root()),
     }
     nbformat.write(nb, executed)
 

@@ -1,4 +1,4 @@
-"""`make paper-check`: committed sweep blocks merged again in a scratch folder, the committed tables compared."""
+"""`make paper-check`: committed sweep blocks merged again, or run again, in a scratch folder; the tables compared."""
 
 from __future__ import annotations
 
@@ -11,7 +11,19 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ..config import repo_root
-from .sweep import Task, build_tasks, connect, is_done, packed_files, run_sweep
+from ..util.provenance import cpu_kind
+from .sweep import (
+    PACKED,
+    Task,
+    build_tasks,
+    connect,
+    execute_task,
+    is_done,
+    packed_files,
+    run_sweep,
+    task_dir,
+    task_record,
+)
 
 
 def committed_tables(base: Path, notebooks: Sequence[str]) -> list[Path]:
@@ -52,13 +64,80 @@ def remerge(tasks: Sequence[Task], base: Path, tables: Sequence[Path], client: A
         return {t: (scratch / t.relative_to(base)).read_bytes() == t.read_bytes() for t in tables}
 
 
+def reexecute(task: Task, base: Path) -> dict[str, Any]:
+    """Run a committed block again with today's engine in a scratch folder and compare each raw table it
+    writes with the committed one, byte for byte (decompressed). Returns the block's name, each table's
+    verdict, the CPU kinds (the recorded one, this machine's), the engine hashes and the seconds it took.
+    Bits are comparable only on the CPU kind that computed them: another may round differently."""
+    import lzma
+
+    recorded = task_record(base, task.name)
+    with tempfile.TemporaryDirectory() as tmp:
+        record = execute_task(task, tmp)
+        tables = {}
+        for written in task.tables:
+            name = written + PACKED
+            again = lzma.decompress((task_dir(Path(tmp), task.name) / name).read_bytes())
+            tables[written] = again == lzma.decompress((task_dir(base, task.name) / name).read_bytes())
+    return {
+        "block": task.name,
+        "tables": tables,
+        "cpu": (recorded.get("cpu") or "not recorded", record["cpu"]),
+        "engine": (recorded["engine"]["sources"], record["engine"]["sources"]),
+        "seconds": record["seconds"],
+    }
+
+
+def reexecution_text(result: dict[str, Any]) -> str:
+    then, now = result["cpu"]
+    same_cpu = then == now
+    lines = [
+        f"{'same' if equal else 'DIFFERENT':<9} {result['block']}/{table}" for table, equal in result["tables"].items()
+    ]
+    engines = f"engine {result['engine'][0]} recorded, today's {result['engine'][1]}"
+    where = (
+        f"on the CPU kind that computed it ({now})"
+        if same_cpu
+        else f"on {now}; the block records {then}: bits compare only on one CPU kind, so a difference here "
+        "need not be the engine's"
+    )
+    verdict = "identical" if all(result["tables"].values()) else "not identical"
+    lines.append(f"paperlib: re-executed in {result['seconds']:.0f} s {where}; {engines}: {verdict}")
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="paper")
     parser.add_argument("--only", nargs="+", default=["01_accuracy", "02_planning"], metavar="NOTEBOOK")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--reexecute",
+        nargs="+",
+        metavar="BLOCK",
+        help="committed blocks (names, or a unique part of one) to run again with today's engine, compared byte "
+        "for byte, instead of the merges",
+    )
     args = parser.parse_args(argv)
     base = repo_root() / "outputs" / args.preset
+    if args.reexecute:
+        blocks = [t for t in build_tasks(args.preset, args.only) if t.kind == "block" and is_done(base, t)]
+        chosen = []
+        for part in args.reexecute:
+            found = [t for t in blocks if part in t.name]
+            if len(found) != 1:
+                print(
+                    f"paperlib: parameter '--reexecute' = {part!r} is not allowed: expected the name (or a unique part "
+                    f"of it) of one finished block of {args.only} under {base}; it matches {len(found)}",
+                    file=sys.stderr,
+                )
+                return 2
+            chosen += found
+        print(f"paperlib: this machine: {cpu_kind()}")
+        results = [reexecute(t, base) for t in chosen]
+        for r in results:
+            print(reexecution_text(r))
+        return 0 if all(all(r["tables"].values()) for r in results) else 1
     tasks, waiting = finished_jobs(
         [t for t in build_tasks(args.preset, args.only) if t.kind in ("block", "merge")], base
     )

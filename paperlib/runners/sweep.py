@@ -9,7 +9,9 @@ task concatenates its blocks' raw tables into the job's folder (``<base>/<notebo
 instead of running; a *whole* task runs a job that is not split, into the job's folder. A merge or
 whole task's record (and a copy of its executed notebook) is its task folder. Run r of a population
 computes what a solo run with its seed computes (``rng.run_seeds``), so a merged table equals the
-one of a single process, value for value.
+one of a single process, value for value, where the populations pad their episodes to the step limit
+(02, 05's planning); 01's pad to a population's longest episode, and its blocks equal one process
+only while their longest episodes are one process's (docs/engine.md).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import CONTROL_ENV_IDS, Block, NotebookSpec, Param, repo_root
+from ..util import provenance
 from ..util.results import meta_path, read_meta, save_csv, write_json
 from .execution import one_thread, preset_jobs, run_notebook, specs_by_name
 
@@ -182,33 +185,25 @@ def is_done(base: Path, task: Task) -> bool:
     return (task_dir(base, task.name) / "task.json").exists()
 
 
-# The packages whose versions can change a task's numbers, recorded with its engine sources.
-ENGINE_PACKAGES = ("torch", "numpy", "scipy", "pandas", "gymnasium", "box2d", "ale-py")
-
-
 def engine_version(notebook: str, root: Path | None = None, block: bool = False) -> dict[str, Any]:
-    """The code version of a task's numbers, with the versions of ``ENGINE_PACKAGES``. A block's numbers
-    are the raw tables of its runs, computed by its notebook's experiment module (the one holding its
-    ``SPEC``) and what that imports (``publish.experiment_modules``): a change to the claims, the
+    """The code version of a task's numbers, with the versions of ``provenance.ENGINE_PACKAGES``. A block's
+    numbers are the raw tables of its runs, computed by its notebook's experiment module (the one holding
+    its ``SPEC``) and what that imports (``publish.experiment_modules``): a change to the claims, the
     report or the figures leaves a block current, and its merge, which computes those, runs again. A
     merge or whole task: every engine module its notebook runs, figures (``plots/``) excluded
     (``publish.source_stamp``)."""
-    import importlib.metadata
-
     from .execution import spec_module
     from .publish import experiment_modules, modules_stamp, source_stamp
 
-    packages = {}
-    for name in ENGINE_PACKAGES:
-        try:
-            packages[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            packages[name] = "not installed"
     if block:
         sources = modules_stamp(experiment_modules(spec_module(notebook), root), root, figures=False)
     else:
         sources = source_stamp(specs_by_name([notebook])[0].path, root, figures=False)
-    return {"sources": sources, "packages": packages}
+    return {"sources": sources, "packages": provenance.package_versions()}
+
+
+def task_record(base: Path, name: str) -> dict[str, Any]:
+    return json.loads((task_dir(base, name) / "task.json").read_text())
 
 
 def _of_another_version(tasks: Sequence[Task], base: Path, root: Path | None) -> list[str]:
@@ -222,8 +217,7 @@ def _of_another_version(tasks: Sequence[Task], base: Path, root: Path | None) ->
         key = (t.notebook, t.kind == "block")
         if key not in current:
             current[key] = engine_version(t.notebook, root, block=t.kind == "block")
-        recorded = json.loads((task_dir(base, t.name) / "task.json").read_text()).get("engine")
-        if comparable(recorded) != comparable(current[key]):
+        if comparable(task_record(base, t.name).get("engine")) != comparable(current[key]):
             out.append(t.name)
     return out
 
@@ -238,28 +232,49 @@ def comparable(engine: dict[str, Any] | None) -> dict[str, Any] | None:
     return {**engine, "packages": {k: str(v).split("+")[0] for k, v in engine.get("packages", {}).items()}}
 
 
-def stale_tasks(tasks: Sequence[Task], base: Path, root: Path | None = None) -> list[str]:
-    """The finished blocks of another code version, by name: their numbers cannot be combined with today's."""
-    blocks = [t for t in tasks if t.kind == "block"]
-    return _of_another_version(blocks, base, root)
+def older_blocks(tasks: Sequence[Task], base: Path, root: Path | None = None) -> list[str]:
+    """The finished blocks computed by another engine than today's (or its packages), by name. They
+    stay results: their merge combines them, and the report names the engine that computed them."""
+    return _of_another_version([t for t in tasks if t.kind == "block"], base, root)
+
+
+def mixed_jobs(tasks: Sequence[Task], base: Path, root: Path | None = None) -> dict[str, list[str]]:
+    """The jobs whose tables would combine runs of two engines: finished blocks of an older engine
+    beside blocks of another (finished, or still to do, which today's engine would compute), by
+    "<notebook> <job>", with the older blocks' names. Their runs are not comparable with the rest."""
+    older = set(older_blocks(tasks, base, root))
+    jobs: dict[tuple[str, str], list[Task]] = {}
+    for t in tasks:
+        if t.kind == "block":
+            jobs.setdefault((t.notebook, t.job), []).append(t)
+    out = {}
+    for (notebook, job), blocks in jobs.items():
+        old = [t for t in blocks if t.name in older]
+        engines = {json.dumps(comparable(task_record(base, t.name).get("engine")), sort_keys=True) for t in old}
+        if old and (len(old) < len(blocks) or len(engines) > 1):
+            out[f"{notebook} {job}".strip()] = [t.name for t in old]
+    return out
 
 
 def outdated_derived(tasks: Sequence[Task], base: Path, root: Path | None = None) -> list[str]:
     """The finished merges and whole tasks of another code version: they run again (a merge's inputs,
-    its blocks, are checked apart, by ``stale_tasks``)."""
+    its blocks, are checked apart, by ``mixed_jobs``)."""
     return _of_another_version([t for t in tasks if t.kind != "block"], base, root)
 
 
-class StaleTasks(RuntimeError):
-    """Finished tasks of another code version: their numbers cannot be combined with today's."""
+class MixedEngines(RuntimeError):
+    """A job whose tables would combine runs computed by two engines."""
 
-    def __init__(self, names: Sequence[str], base: Path):
-        self.names = list(names)
-        shown = ", ".join(self.names[:5]) + (f" and {len(self.names) - 5} more" if len(self.names) > 5 else "")
+    def __init__(self, jobs: Mapping[str, Sequence[str]], base: Path):
+        self.jobs = {k: list(v) for k, v in jobs.items()}
+        shown = "; ".join(
+            f"{job}: {len(names)} blocks ({', '.join(names[:3])}{' …' if len(names) > 3 else ''})"
+            for job, names in self.jobs.items()
+        )
         super().__init__(
-            f"{len(self.names)} finished tasks were computed by another version of the engine or its packages "
-            f"({shown}): restore the code they ran, or remove their folders under {sweep_dir(base) / 'tasks'} "
-            "to compute them again"
+            f"finished blocks computed by an older engine would be combined with runs of another ({shown}): "
+            f"restore the engine they ran, or remove their folders under {sweep_dir(base) / 'tasks'} to compute "
+            "the job again with today's"
         )
 
 
@@ -296,6 +311,7 @@ def execute_task(task: Task, base: str) -> dict[str, Any]:
     record = {
         "name": task.name,
         "engine": engine_version(task.notebook, block=task.kind == "block"),
+        **{k: v for k, v in provenance.record(repo_root()).items() if k != "packages"},
         "seconds": round(time.perf_counter() - start, 2),
         "host": socket.gethostname(),
         "finished_utc": pd.Timestamp.now("UTC").isoformat(timespec="seconds"),
@@ -360,11 +376,9 @@ def _failure(task: Task, base: Path, out: Path, partial: Path, err: BaseExceptio
 def merge_tables(spec: NotebookSpec, task: Task, base: Path) -> list[Path]:
     """Concatenate the raw tables of a merge task's blocks into the job's folder, each table's rows in
     the notebook's own order (``NotebookSpec.table_order``), atomically."""
-    current = engine_version(task.notebook, block=True)
-    records = {dep: json.loads((task_dir(base, dep) / "task.json").read_text()) for dep in task.deps}
-    stale = [dep for dep, record in records.items() if comparable(record.get("engine")) != comparable(current)]
-    if stale:
-        raise StaleTasks(stale, base)
+    records = {dep: task_record(base, dep) for dep in task.deps}
+    if len({json.dumps(comparable(r.get("engine")), sort_keys=True) for r in records.values()}) > 1:
+        raise MixedEngines({f"{task.notebook} {task.job}".strip(): list(task.deps)}, base)
     parts: dict[str, list[tuple[str, Path]]] = {}
     for dep in task.deps:
         block = records[dep]["task"]
@@ -486,7 +500,7 @@ def _job_blocks(task: Task, preset: str) -> list[Task]:
 def task_table(tasks: Sequence[Task], base: Path) -> pd.DataFrame:
     """The tasks as a table: name, notebook, job, kind, the block's runs, status, estimated seconds."""
     est = estimate_seconds(tasks, base)
-    stale, outdated = set(stale_tasks(tasks, base)), set(outdated_derived(tasks, base))
+    older, outdated = set(older_blocks(tasks, base)), set(outdated_derived(tasks, base))
     rows = []
     for t in tasks:
         p = t.parameters
@@ -500,17 +514,17 @@ def task_table(tasks: Sequence[Task], base: Path) -> pd.DataFrame:
                 "runs": p.get("runs", ""),
                 "parameters": " ".join(f"{k}={_short(v)}" for k, v in sorted(p.items())),
                 "deps": len(t.deps),
-                "status": _status(t, base, stale, outdated),
+                "status": _status(t, base, older, outdated),
                 "est_s": round(est[t.name], 1),
             }
         )
     return pd.DataFrame(rows)
 
 
-def _status(task: Task, base: Path, stale: set[str], outdated: set[str]) -> str:
+def _status(task: Task, base: Path, older: set[str], outdated: set[str]) -> str:
     if not is_done(base, task):
         return "to do"
-    return "stale" if task.name in stale else "runs again" if task.name in outdated else "done"
+    return "done (older engine)" if task.name in older else "runs again" if task.name in outdated else "done"
 
 
 def _short(value: Any) -> str:
@@ -531,7 +545,7 @@ def measured_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
 
 def dry_run_text(tasks: Sequence[Task], base: Path, workers: int) -> str:
     table = task_table(tasks, base)
-    todo = table[table["status"] != "done"]
+    todo = table[~table["status"].str.startswith("done")]
     known = todo["est_s"].dropna()
     measured = measured_seconds(tasks, base).dropna()
     lines = [
@@ -635,9 +649,9 @@ def run_sweep(
     by_name = {t.name: t for t in tasks}
     est = estimate_seconds(tasks, base).fillna(0.0)
     cleared = clear_partials(base)
-    stale = stale_tasks(tasks, base)
-    if stale:  # before any work: a sweep never mixes code versions
-        raise StaleTasks(stale, base)
+    mixed = mixed_jobs(tasks, base)
+    if mixed:  # before any work: a job's runs are all of one engine
+        raise MixedEngines(mixed, base)
     rerun = outdated_derived(tasks, base)
     for name in rerun:
         shutil.rmtree(task_dir(base, name))
