@@ -171,6 +171,14 @@ def step_size_table(env_id: str) -> pd.DataFrame:
 REWARD_CHECK_RUNS = 4
 
 
+def _check_run(env_id: str, runs: int, episodes: int, progress: bool, **config) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """A model check's population: one-step planning at n = 1 on the tuning seeds with ``config``; its
+    diagnostics, all and of the second half of the episodes."""
+    cfg = PlanningConfig(env_id, "one_step", (1,), runs, episodes, seed=TUNING_SEED, **config)
+    d = run_planning(cfg, progress).diagnostics
+    return d, d[d["episode"] >= episodes // 2]
+
+
 def reward_check_lrs(env_id: str) -> tuple[float, ...]:
     """The reward step sizes the check compares on ``env_id``: the appendix's, and 10⁻², 10⁻³, 10⁻⁴."""
     return tuple(sorted({APPENDIX[env_id].reward_lr, 1e-2, 1e-3, 1e-4}, reverse=True))
@@ -191,17 +199,7 @@ def reward_lr_check(
     episodes = episodes or DOMAIN_EPISODES["quick"][env_id] // 2
     rows = []
     for lr in lrs or reward_check_lrs(env_id):
-        cfg = PlanningConfig(
-            env_id=env_id,
-            critic="one_step",
-            horizons=(1,),
-            runs=runs,
-            episodes=episodes,
-            reward_lr=lr,
-            seed=TUNING_SEED,
-        )
-        d = run_planning(cfg, progress).diagnostics
-        late = d[d["episode"] >= episodes // 2]
+        d, late = _check_run(env_id, runs, episodes, progress, reward_lr=lr)
         rows.append(
             {
                 "env_id": env_id,
@@ -247,17 +245,8 @@ def termination_check(
     episodes = episodes or DOMAIN_EPISODES["quick"][env_id] // 2
     rows = []
     for lr, batches in settings:
-        cfg = PlanningConfig(
-            env_id=env_id,
-            critic="one_step",
-            horizons=(1,),
-            runs=runs,
-            episodes=episodes,
-            termination=replace(TerminationHyperparams(), lr=lr, batches_per_episode=batches),
-            seed=TUNING_SEED,
-        )
-        d = run_planning(cfg, progress).diagnostics
-        late = d[d["episode"] >= episodes // 2]
+        termination = replace(TerminationHyperparams(), lr=lr, batches_per_episode=batches)
+        _, late = _check_run(env_id, runs, episodes, progress, termination=termination)
         rows.append(
             {
                 "env_id": env_id,

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 from pathlib import Path
 from typing import Mapping
 
 import pandas as pd
 
 from ..config import PRESETS, NotebookSpec
+from ..util.provenance import package_versions
 from ..util.results import atomic_write, read_meta, save_csv
 from . import claims, previous_rules
 
@@ -240,13 +240,7 @@ def timings(base: Path) -> pd.DataFrame:
 
 
 def versions() -> dict[str, str]:
-    out = {}
-    for name in VERSIONS:
-        try:
-            out[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
+    return package_versions(VERSIONS)
 
 
 def figure_paths(base: Path) -> list[tuple[str, str, list[Path]]]:

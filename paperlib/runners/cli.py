@@ -24,7 +24,7 @@ from ..config import (
 from ..control.planning import CRITICS
 from ..control.tuning import PROTOCOLS, REWARD_CHECK_RUNS
 from . import sweep
-from .execution import NotebookFailed, notebook_specs, one_thread, preset_jobs, run_notebook, specs_by_name
+from .execution import NotebookFailed, notebook_specs, one_thread, preset_jobs, run_notebook, spec_module, specs_by_name
 from .publish import build_site, collect
 
 
@@ -296,8 +296,9 @@ def cmd_scan_acrobot(args: argparse.Namespace) -> int:
     escapes = swing.escape_episodes(returns)
     sensitivity = swing.height_sensitivity()
     params = vars(args) | {"func": None, "seed": swing.SCAN_SEED, "horizons": list(swing.SCAN_HORIZONS)}
-    save_csv(escapes, out / "escapes.csv", params)
-    save_csv(sensitivity, out / "sensitivity.csv", params)
+    computed_by = _computed_by("paperlib.control.swing")
+    save_csv(escapes, out / "escapes.csv", params, **computed_by)
+    save_csv(sensitivity, out / "sensitivity.csv", params, **computed_by)
     print(swing.escape_summary(escapes).to_string(index=False))
     print(swing.scan_correlation(escapes, sensitivity))
     print(f"written: {out}")
@@ -311,18 +312,29 @@ def cmd_control(args: argparse.Namespace) -> int:
     from ..evidence.analysis import control_auc, control_ladder
     from ..util.results import save_csv
 
-    p = SPEC.resolve({"preset": args.preset, "env_id": args.env_id, "output_dir": "unused"})
     out = results_dir(Path(args.output_dir) if args.output_dir else output_root(), SPEC, args.preset, args.env_id)
+    p = SPEC.resolve({"preset": args.preset, "env_id": args.env_id, "output_dir": str(out)})
     one_thread()
     result = run_control(args.env_id, args.runs, p.episodes, p.seed)
-    params = p.as_dict() | {"control_runs": args.runs, "output_dir": str(out)}
+    # The parameters of the notebook run that reads these tables (the preset's), and what computed them.
+    extra = {"written_by": "paperlib control", "control_runs": args.runs, **_computed_by(spec_module(SPEC.name))}
     for name, table in (("control.csv", result.returns), ("control_diagnostics.csv", result.diagnostics)):
-        save_csv(table, out / name, params)
+        save_csv(table, out / name, p.as_dict(), **extra)
     runs = control_auc(result.returns)
-    save_csv(runs, out / "control_runs.csv", params, seconds=float(result.seconds["seconds"].sum()))
+    save_csv(runs, out / "control_runs.csv", p.as_dict(), seconds=float(result.seconds["seconds"].sum()), **extra)
     print(control_ladder(runs).round(3).to_string(index=False))
     print(f"written: {out}")
     return 0
+
+
+def _computed_by(module: str) -> dict:
+    """What a command's tables record of the code that computed them: the hash of the engine modules
+    ``module`` runs (figures aside), the commit, the CPU kind, Python and the packages."""
+    from ..util import provenance
+    from .publish import experiment_modules, modules_stamp
+
+    engine = modules_stamp(experiment_modules(module), figures=False)
+    return {"engine": engine, **provenance.record(repo_root())}
 
 
 def _tuning_output(args: argparse.Namespace, committed: Path | None, name: str) -> Path:
