@@ -317,6 +317,22 @@ def test_the_actors_gradient_depends_on_how_far_its_episode_is_padded():
     assert ep.actions.shape == (2, envs.max_steps) and int(ep.lengths.max()) < envs.max_steps
 
 
+def test_the_control_command_writes_what_a_notebook_run_without_a_control_reads(tmp_path):
+    import json
+
+    from paperlib.control.planning_experiment import load_control_runs
+    from paperlib.runners.cli import main
+
+    args = ["control", "--preset", "smoke", "--env-id", "CartPole-v1", "--runs", "2", "--output-dir", str(tmp_path)]
+    assert main(args) == 0
+    out = tmp_path / "smoke" / "02_planning" / "CartPole-v1"
+    runs = load_control_runs(out)
+    assert set(runs["real"]) == set(CONTROL_VARIANTS) and len(runs) == 2 * len(CONTROL_VARIANTS)
+    meta = json.loads((out / "control_runs.csv.meta.json").read_text())
+    assert meta["written_by"] == "paperlib control" and meta["control_runs"] == 2 and meta["engine"]
+    assert meta["params"]["control_runs"] == SPEC.presets["smoke"]["control_runs"]  # the reading run's
+
+
 def test_the_control_is_of_the_one_step_critic_at_n_1_only():
     with pytest.raises(ParameterError, match="'real'"):
         PlanningConfig(critic="multi_step", horizons=(1,), real=CONTROL_VARIANTS)

@@ -31,3 +31,15 @@ def test_the_committed_scan_learns_slowest_where_the_action_moves_the_height_lea
     med = escapes.groupby("horizon")["escape"].median()
     rho = med.rank().corr(sensitivity.set_index("horizon")["height"].reindex(med.index).rank())
     assert rho < 0 and med.loc[6:8].max() > med.loc[3:4].max()
+
+
+def test_the_scan_command_writes_its_tables_with_the_code_that_computed_them(tmp_path):
+    import json
+
+    from paperlib.runners.cli import main
+
+    assert main(["scan-acrobot", "--runs", "1", "--episodes", "2", "--output-dir", str(tmp_path)]) == 0
+    escapes = pd.read_csv(tmp_path / "escapes.csv")
+    assert sorted(escapes["horizon"]) == list(swing.SCAN_HORIZONS) and (escapes["episodes"] == 2).all()
+    meta = json.loads((tmp_path / "escapes.csv.meta.json").read_text())
+    assert meta["engine"] and meta["cpu"] and "commit" in meta and meta["params"]["seed"] == swing.SCAN_SEED

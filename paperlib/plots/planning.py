@@ -250,21 +250,28 @@ def control_figure(ladder: pd.DataFrame) -> plt.Figure:
     mean over runs with a 95% interval, paired by run; a bar short of zero is what the parts still
     learned in that variant cost."""
     style()
-    fig, panels = _panels(ladder, 4.6, 3.6)
+    fig, panels = _panels(ladder, 5.2, 3.6)
     for ax, env_id in panels:
         d = ladder[ladder["env_id"] == env_id].reset_index(drop=True)
         y = np.arange(len(d))[::-1]
         colours = [CRITIC_COLOURS["one_step"] if r == "none" else "#7f7f7f" for r in d["real"]]
         ax.barh(y, d["gap"], color=colours, alpha=0.7)
-        ax.errorbar(d["gap"], y, xerr=[d["gap"] - d["gap_low"], d["gap_high"] - d["gap"]], fmt="none", color="k")
+        shown = np.isfinite(d["gap_low"]) & np.isfinite(d["gap_high"])  # 3 runs: the bootstrap has no interval
+        ax.errorbar(
+            d["gap"][shown],
+            y[shown],
+            xerr=[(d["gap"] - d["gap_low"])[shown], (d["gap_high"] - d["gap"])[shown]],
+            fmt="none",
+            color="k",
+        )
         ax.axvline(0, color=CRITIC_COLOURS["model_free"], lw=1)
         ref = d.loc[d["real"] == "s+r+done", "auc"].iloc[0]
         ax.axvline(-0.1 * abs(ref), color="#555555", ls=":", lw=1)
         ax.set_yticks(y, [control_label(r) for r in d["real"]], fontsize=8)
-        ax.set(
-            xlabel="return AUC minus TD(0)'s",
-            title=f"{env_id}: TD(0) {ref:.1f}, {int(d['runs'].iloc[0])} runs\n(dotted: 10% of |TD(0)|)",
-        )
+        bars = "95% intervals" if shown.any() else "no interval: too few runs"
+        ax.set_xlabel("return AUC minus TD(0)'s")
+        title = f"{env_id}: TD(0)'s AUC {ref:.1f}\n{int(d['runs'].iloc[0])} runs, {bars}; dotted: -10% of it"
+        ax.set_title(title, fontsize=9, loc="right")
     label_panels([ax for ax, _ in panels])
     fig.tight_layout()
     return fig

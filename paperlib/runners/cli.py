@@ -266,7 +266,7 @@ def cmd_check_reward_lr(args: argparse.Namespace) -> int:
     )
     name = f"reward_lr_{args.env_id}_{episodes}ep_{args.runs}x.csv"
     path = _tuning_output(args, reward_lr_path(args.env_id) if default else None, name)
-    save_csv(table, path, vars(args) | {"func": None})
+    save_csv(table, path, vars(args) | {"func": None}, **_computed_by("paperlib.control.tuning"))
     print(f"written: {path}")
     return 0
 
@@ -280,7 +280,7 @@ def cmd_check_termination(args: argparse.Namespace) -> int:
     path = _tuning_output(args, termination_path(args.env_id) if args.runs == REWARD_CHECK_RUNS else None, "")
     if args.runs != REWARD_CHECK_RUNS:
         path = path.with_name(f"termination_{args.env_id}_{args.runs}x.csv")
-    save_csv(table, path, vars(args) | {"func": None})
+    save_csv(table, path, vars(args) | {"func": None}, **_computed_by("paperlib.control.tuning"))
     print(f"written: {path}")
     return 0
 
