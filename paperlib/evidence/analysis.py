@@ -211,14 +211,16 @@ def components_runs(diagnostics: pd.DataFrame) -> pd.DataFrame:
     out["value_bias_fraction"] = out["value_bias"] / g["return_mean"].mean().abs()
     if "reward_mse" in late:
         out["reward_mse"] = g["reward_mse"].mean()
+    if "reward_var" in late:  # diagnostics of an older engine lack the variance and the terminal rate
         var = g["reward_var"].mean()
         out["reward_error_over_variance"] = (out["reward_mse"] / var).where(var > 0)
+    if "terminal_rate" in late:
         rate = g["terminal_rate"].mean()
         out["termination_brier_skill"] = 1 - g["termination_brier"].mean() / (rate * (1 - rate))
         out["termination_p_over_rate"] = g["termination_p_mean"].mean() / rate
-        out["termination_auroc"] = g["termination_auroc"].mean()
-    if "transition_mse" in late:
-        out["transition_mse"] = g["transition_mse"].mean()
+    for column in ("termination_auroc", "transition_mse"):
+        if column in late:
+            out[column] = g[column].mean()
     return out.reset_index()
 
 
