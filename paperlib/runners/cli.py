@@ -292,11 +292,11 @@ def cmd_scan_acrobot(args: argparse.Namespace) -> int:
 
     out = Path(args.output_dir) if args.output_dir else repo_root() / swing.SCAN_DIR
     one_thread()
+    computed_by = _computed_by("paperlib.control.swing")  # the code as it starts
     returns = swing.horizon_scan(runs=args.runs, episodes=args.episodes)
     escapes = swing.escape_episodes(returns)
     sensitivity = swing.height_sensitivity()
     params = vars(args) | {"func": None, "seed": swing.SCAN_SEED, "horizons": list(swing.SCAN_HORIZONS)}
-    computed_by = _computed_by("paperlib.control.swing")
     save_csv(escapes, out / "escapes.csv", params, **computed_by)
     save_csv(sensitivity, out / "sensitivity.csv", params, **computed_by)
     print(swing.escape_summary(escapes).to_string(index=False))
@@ -315,9 +315,9 @@ def cmd_control(args: argparse.Namespace) -> int:
     out = results_dir(Path(args.output_dir) if args.output_dir else output_root(), SPEC, args.preset, args.env_id)
     p = SPEC.resolve({"preset": args.preset, "env_id": args.env_id, "output_dir": str(out)})
     one_thread()
-    result = run_control(args.env_id, args.runs, p.episodes, p.seed)
-    # The parameters of the notebook run that reads these tables (the preset's), and what computed them.
+    # The parameters of the notebook run that reads these tables (the preset's), and the code as it starts.
     extra = {"written_by": "paperlib control", "control_runs": args.runs, **_computed_by(spec_module(SPEC.name))}
+    result = run_control(args.env_id, args.runs, p.episodes, p.seed)
     for name, table in (("control.csv", result.returns), ("control_diagnostics.csv", result.diagnostics)):
         save_csv(table, out / name, p.as_dict(), **extra)
     runs = control_auc(result.returns)
