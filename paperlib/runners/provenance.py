@@ -68,13 +68,13 @@ def _block_rows(records: list[dict[str, Any]], root: Path) -> list[dict[str, Any
 
 
 def of_table(table: Path, root: Path | None = None) -> pd.DataFrame:
-    """What computed a notebook run's raw table: the sweep blocks it was merged from (its ``.meta.json``
-    names them), as ``preset_provenance`` gives them; for a table computed by the run itself, one row:
-    this run, today's engine."""
+    """What computes a notebook run's raw table: the sweep blocks a merge wrote it from (its ``.meta.json``
+    names them), as ``preset_provenance`` gives them; for a table the run computes itself (not there
+    yet, or written by a run), one row: this run, today's engine."""
     from .sweep import task_record
 
     root = root or repo_root()
-    blocks = read_meta(Path(table)).get("blocks")
+    blocks = read_meta(Path(table)).get("blocks") if Path(table).exists() else None
     if not blocks:
         here = {"notebook": "", "job": "", "computed by": "this notebook run", "today": "current"}
         now = run_record.record(root)
