@@ -191,15 +191,17 @@ def engine_version(notebook: str, root: Path | None = None, block: bool = False)
     its ``SPEC``) and what that imports (``publish.experiment_modules``): a change to the claims, the
     report or the figures leaves a block current, and its merge, which computes those, runs again. A
     merge or whole task: every engine module its notebook runs, figures (``plots/``) excluded
-    (``publish.source_stamp``)."""
+    (``publish.source_stamp``), and the notebook's own cells."""
     from .execution import spec_module
-    from .publish import experiment_modules, modules_stamp, source_stamp
+    from .publish import experiment_modules, modules_stamp, notebook_stamp, source_stamp
 
     if block:
         sources = modules_stamp(experiment_modules(spec_module(notebook), root), root, figures=False)
-    else:
-        sources = source_stamp(specs_by_name([notebook])[0].path, root, figures=False)
-    return {"sources": sources, "packages": provenance.package_versions()}
+        return {"sources": sources, "packages": provenance.package_versions()}
+    path = specs_by_name([notebook])[0].path
+    sources = source_stamp(path, root, figures=False)
+    # A merge or whole task's outputs are its notebook's too: a change to its cells runs it again.
+    return {"sources": sources, "notebook": notebook_stamp(path), "packages": provenance.package_versions()}
 
 
 def task_record(base: Path, name: str) -> dict[str, Any]:
