@@ -276,6 +276,17 @@ def termination_path(env_id: str) -> Path:
     return tuning_dir() / f"termination_{env_id}.csv"
 
 
+# `paperlib control --preset paper --output-dir outputs/investigations/control`: the n = 1 control of today's
+# engine at the paper preset's episodes, beside a paper preset whose learners an older engine computed.
+PAPER_CONTROL = Path("outputs") / "investigations" / "control"
+
+
+def paper_scale_control(env_id: str) -> pd.DataFrame | None:
+    """The committed control at the paper preset's episodes (``PAPER_CONTROL``) of ``env_id``, per run, if any."""
+    path = repo_root() / PAPER_CONTROL / "paper" / "02_planning" / env_id / "control_runs.csv"
+    return pd.read_csv(path) if path.exists() else None
+
+
 def model_settings(env_id: str) -> pd.DataFrame:
     """The reward and termination models' settings on ``env_id`` beside the appendix's, where it gives one."""
     from .planning_experiment import REWARD_LR, TERMINATION

@@ -227,6 +227,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for name, why in result.deferred.items():
         print(f"paperlib: left for a later sweep {name}: {why}", file=sys.stderr)
     print(f"paperlib: {len(result.done)} of {len(tasks)} tasks done in {result.seconds:.0f} s under {base}")
+    copies = collect(base)  # the merges' and whole tasks' executed notebooks, for readers
+    print(f"paperlib: {len(copies)} executed notebooks for readers in {base / 'notebooks'}")
     return 0 if result.ok else 1
 
 
