@@ -46,6 +46,7 @@ benchmark: $(STAMP)
 	$(BIN)/python benchmarks/planning.py
 	$(BIN)/python benchmarks/sweep.py
 	$(BIN)/python benchmarks/models.py
+	$(BIN)/python benchmarks/floor.py
 
 clean-venv:
 	rm -rf $(VENV)

@@ -22,9 +22,10 @@ import numpy as np
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from paperlib.config import CONTROL_ENV_IDS, torch_threads
+from paperlib.config import torch_threads
 from paperlib.control.envs import EnvPopulation
 from paperlib.control.experiments import CONTROL_THREADS, AccuracyConfig, AccuracyExperiment
+from paperlib.domains import CONTROL_ENV_IDS
 from paperlib.util.rng import run_seeds
 
 

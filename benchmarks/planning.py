@@ -18,9 +18,10 @@ import time
 
 import torch
 
-from paperlib.control.experiments import DOMAIN_EPISODES, torch_threads
+from paperlib.control.experiments import torch_threads
 from paperlib.control.planning import CRITICS
 from paperlib.control.planning_experiment import SPEC, PlanningConfig, PlanningExperiment, populations
+from paperlib.domains import domain
 
 
 def warm(cfg: PlanningConfig, episodes: int = 2) -> PlanningExperiment:
@@ -94,7 +95,7 @@ def main() -> None:
             )
 
     preset = SPEC.presets["paper"]
-    episodes = DOMAIN_EPISODES["paper"][args.env_id]
+    episodes = domain(args.env_id).episodes["paper"]
     print(
         f"\n4. Paper preset, {args.env_id}, R={args.paper_runs}, horizons {preset['horizons']}: "
         f"seconds per episode on episodes 3..{2 + args.episodes}, x {episodes} episodes"

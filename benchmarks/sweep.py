@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from paperlib.control.experiments import DOMAIN_EPISODES
+from paperlib.domains import CONTROL_ENV_IDS, domain
 from paperlib.runners.sweep import Task, build_tasks, connect, execute_task, run_sweep
 
 
@@ -79,7 +79,7 @@ def paper_costs(episodes: int, runs: list[int], env_ids: list[str]) -> None:
                     wall = execute_task(short, tmp)["seconds"]
                     loop = experiment_seconds(Path(tmp), short)
                 per, start = loop / episodes, wall - loop  # start: the kernel, imports, figures, claims
-                full = task.parameters.get("episodes", DOMAIN_EPISODES["paper"][env_id])
+                full = task.parameters.get("episodes", domain(env_id).episodes["paper"])
                 name = "01 accuracy, H = 30" if critic is None else f"02 {critic}"
                 name += f" n={n}" if n else " n=all" if critic in ("model_free_nstep", "one_step") else ""
                 hours = (start + per * full) / 3600
@@ -102,7 +102,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--paper-costs", type=int, metavar="EPISODES", help="measure the paper preset's tasks")
     parser.add_argument("--runs", type=int, nargs="+", default=[10], help="with --paper-costs: block sizes to measure")
-    parser.add_argument("--env-ids", nargs="+", default=list(DOMAIN_EPISODES["paper"]), help="with --paper-costs")
+    parser.add_argument("--env-ids", nargs="+", default=list(CONTROL_ENV_IDS), help="with --paper-costs")
     args = parser.parse_args()
     if args.paper_costs:
         paper_costs(args.paper_costs, args.runs, args.env_ids)

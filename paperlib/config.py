@@ -10,7 +10,6 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 
 PRESETS: tuple[str, ...] = ("smoke", "quick", "paper")
 DEFAULT_PRESET = "quick"
-CONTROL_ENV_IDS: tuple[str, ...] = ("CartPole-v1", "Acrobot-v1", "LunarLander-v3")
 TARGETS: tuple[str, ...] = ("delta", "absolute")
 DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")  # where a notebook's tensors live; auto: cuda if available
 

@@ -8,9 +8,10 @@ import torch
 
 from paperlib.config import APPENDIX
 from paperlib.control.buffers import PopulationBuffer
-from paperlib.control.envs import POSITIONS, EnvPopulation, Episodes
+from paperlib.control.envs import EnvPopulation, Episodes
 from paperlib.control.experiments import AccuracyConfig, AccuracyExperiment
 from paperlib.control.models import LinearModel, OneStepModel, UnrolledModel
+from paperlib.domains import CONTROL_ENV_IDS, domain
 from paperlib.util.rng import RunStreams
 
 HP = dict(hidden=16, lr=1e-3, batches=2, batch_size=8)
@@ -116,7 +117,7 @@ def test_the_linear_model_fits_a_linear_system_exactly():
     s = torch.randn(2, 5, 3)
     a = torch.randint(0, 2, (2, 5))
     want = s.double() @ torch.from_numpy(M.T) + torch.from_numpy(B)[a]
-    torch.testing.assert_close(model.predict(s, a).double(), want, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(model.step(s, a).double(), want, rtol=1e-4, atol=1e-4)
     # The closed form is least squares: numpy's solution of the same features and targets.
     X = model._features(buf.obs[:, :40], buf.actions[:, :40])[0].numpy()
     Y = (buf.next_obs[0, :40] - buf.obs[0, :40]).double().numpy()
@@ -124,11 +125,11 @@ def test_the_linear_model_fits_a_linear_system_exactly():
     assert float(model.update(buf, 1)) < 1e-10  # the residual it reports
 
 
-@pytest.mark.parametrize("env_id", list(POSITIONS))
+@pytest.mark.parametrize("env_id", CONTROL_ENV_IDS)
 def test_positions_hides_the_velocities_from_everything(env_id):
     full = EnvPopulation(env_id, [5, 6])
     part = EnvPopulation(env_id, [5, 6], observe="positions")
-    keep = list(POSITIONS[env_id])
+    keep = list(domain(env_id).positions)
     assert part.obs_dim == len(keep) < full.obs_dim and part.low.shape == (len(keep),)
     widths = []
     a, b = (

@@ -397,7 +397,7 @@ def test_every_claim_has_its_record():
         assert c.paper and c.statistic and c.reads and c.direction in (">", "<") and c.rule in ("bootstrap", "exact")
     table = claims.evaluate("02_planning", {"auc_runs": planning_runs("CartPole-v1", PLANNING)})
     assert table["method"].isin(["studentized bootstrap", "intersection-union of studentized bootstrap bounds"]).all()
-    assert claims.format_claims(claims.evaluate("03_breakout", {})).startswith("MISSING")
+    assert report.format_claims(claims.evaluate("03_breakout", {})).startswith("MISSING")
 
 
 def test_all_equal_or_too_few_units_are_not_testable():

@@ -4,7 +4,8 @@ import re
 
 import pytest
 
-from paperlib.config import APPENDIX, ATARI_APPENDIX, CONTROL_ENV_IDS, Param, ParameterError, repo_root
+from paperlib.config import APPENDIX, ATARI_APPENDIX, Param, ParameterError, repo_root
+from paperlib.domains import CONTROL_ENV_IDS
 
 PAPER = repo_root().parent / "shared" / "paper" / "asadi2018_multistep_model.tex"
 

@@ -11,7 +11,18 @@ PACKAGE = Path(__file__).resolve().parents[1] / "paperlib"
 
 # Lower numbers sit below. A module imports its own subpackage and lower layers only; the control and
 # Breakout stacks share a layer and so never import each other.
-LAYERS = {"__init__": 0, "config": 0, "util": 0, "evidence": 1, "control": 2, "breakout": 2, "plots": 3, "runners": 4}
+LAYERS = {
+    "__init__": 0,
+    "config": 0,
+    "domains": 0,
+    "critics": 0,
+    "util": 0,
+    "evidence": 1,
+    "control": 2,
+    "breakout": 2,
+    "plots": 3,
+    "runners": 4,
+}
 
 
 def _unit(dotted: str) -> str:
@@ -61,7 +72,7 @@ def test_imports_point_down(path: Path):
 @pytest.mark.parametrize(
     "parts, source",
     [
-        (("paperlib", "evidence", "claims.py"), "from ..control.models import OneStepModel\n"),
+        (("paperlib", "evidence", "verdicts.py"), "from ..control.models import OneStepModel\n"),
         (("paperlib", "control", "models.py"), "from ..breakout import data\n"),
         (("paperlib", "util", "rng.py"), "def f():\n    from paperlib.runners.cli import main\n"),
         (("paperlib", "config.py"), "from .plots import style\n"),

@@ -5,7 +5,7 @@ import torch
 from paperlib.control.buffers import PopulationBuffer
 from paperlib.control.envs import Episodes
 from paperlib.control.models import MultiStepModel, OneStepModel, RewardModel, TerminationModel, encode_actions
-from paperlib.control.rollout import prediction_errors, sample_multi_step, sample_one_step
+from paperlib.control.rollout import policy_rollout, prediction_errors
 from paperlib.util.rng import RunStreams
 
 A_MAT = torch.tensor([[0.9, 0.2], [-0.2, 0.9]])
@@ -58,8 +58,8 @@ def test_one_step_rollout_feeds_predictions_back_and_multi_step_does_not():
     multi = MultiStepModel(streams, 2, 2, horizon=3, hidden=8, lr=1e-3, batches=1, batch_size=4)
     s = torch.randn(1, 5, 2)
     acts = torch.randint(0, 2, (1, 5, 3))
-    roll = one.rollout(s, acts)
-    manual = one.predict(one.predict(s, acts[..., 0]), acts[..., 1])
+    roll = one.predict(s, acts)
+    manual = one.step(one.step(s, acts[..., 0]), acts[..., 1])
     torch.testing.assert_close(roll[:, 1], manual)
     # T̂² depends only on s₀ and a₀, a₁: changing a₂ leaves it alone, changing s₀ does not.
     base = multi.predict(s, acts)
@@ -134,18 +134,18 @@ def test_policy_conditional_sampling_shapes_and_determinism():
     one = OneStepModel(streams, 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4)
     policy = lambda s: torch.softmax(torch.stack([s[..., 0], -s[..., 0]], -1), -1)  # noqa: E731
     s0, a0 = torch.randn(2, 6, 2), torch.zeros(2, 6, dtype=torch.int64)
-    for sample, model in ((sample_multi_step, multi), (sample_one_step, one)):
-        ro = sample(model, policy, s0, a0, 4, streams, ("plan", 0))
+    for model in (multi, one):
+        ro = policy_rollout(model, policy, s0, a0, 4, streams, ("plan", 0))
         assert ro.states.shape == (2, 5, 6, 2) and ro.actions.shape == (2, 5, 6)
         assert ro.rewards.shape == (2, 4, 6) and ro.alive.shape == (2, 5, 6) and bool((ro.alive == 1).all())
-        again = sample(model, policy, s0, a0, 4, streams, ("plan", 0))
+        again = policy_rollout(model, policy, s0, a0, 4, streams, ("plan", 0))
         assert torch.equal(ro.states, again.states) and torch.equal(ro.actions, again.actions)
     # The multi-step sample of ŝ_i is T̂ⁱ(s₀, a₀…a_{i−1}) for the actions it sampled.
-    ro = sample_multi_step(multi, policy, s0, a0, 4, streams, ("plan", 0))
+    ro = policy_rollout(multi, policy, s0, a0, 4, streams, ("plan", 0))
     torch.testing.assert_close(ro.states[:, 3], multi.predict(s0, ro.actions[:, :3].permute(0, 2, 1))[:, 2])
     # The one-step sample feeds each prediction back: ŝ₂ = T̂¹(T̂¹(s₀, a₀), a₁).
-    ro = sample_one_step(one, policy, s0, a0, 4, streams, ("plan", 0))
-    torch.testing.assert_close(ro.states[:, 2], one.predict(one.predict(s0, a0), ro.actions[:, 1]))
+    ro = policy_rollout(one, policy, s0, a0, 4, streams, ("plan", 0))
+    torch.testing.assert_close(ro.states[:, 2], one.step(one.step(s0, a0), ro.actions[:, 1]))
 
 
 def test_reward_and_termination_models_learn():
@@ -197,7 +197,7 @@ def test_predictions_stay_inside_the_observation_space():
     low, high = torch.tensor([-1.0, -float("inf")]), torch.tensor([1.0, float("inf")])
     one = OneStepModel(streams, 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4, low=low, high=high)
     one.target_std.fill_(100.0)  # an untrained, wildly scaled model
-    roll = one.rollout(torch.randn(1, 16, 2), torch.randint(0, 2, (1, 16, 10)))
+    roll = one.predict(torch.randn(1, 16, 2), torch.randint(0, 2, (1, 16, 10)))
     assert roll[..., 0].abs().max() <= 1.0 and roll[..., 1].abs().max() > 1.0
 
 
@@ -225,7 +225,7 @@ def test_prediction_errors_are_zero_for_the_true_model_and_by_hand_for_no_change
     # The one-step model, given the true one-step map, must also be exact: only if its rollout feeds
     # each prediction back is ŝ_h = s_{t+h}.
     one = OneStepModel(RunStreams([0, 1]), 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4)
-    one.predict = lambda s, a: true_n_step(s, a.clamp(min=0)[..., None])
+    one.step = lambda s, a: true_n_step(s, a.clamp(min=0)[..., None])
     assert float(prediction_errors(one, ep, H).mse.abs().max()) < 1e-10
     # "Nothing moves": the error at h is the mean over t <= T - h of |s_{t+h} - s_t|² / d, by hand.
     still = prediction_errors(_NoChange(), ep, H)
@@ -239,9 +239,9 @@ def test_prediction_errors_are_zero_for_the_true_model_and_by_hand_for_no_change
 
 def test_one_step_rollout_of_a_linear_map_is_its_matrix_power():
     one = OneStepModel(RunStreams([0]), 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4)
-    one.predict = lambda s, a: s @ A_MAT.T  # a known one-step model that ignores the action
+    one.step = lambda s, a: s @ A_MAT.T  # a known one-step model that ignores the action
     s = torch.randn(1, 4, 2)
-    out = one.rollout(s, torch.zeros(1, 4, 5, dtype=torch.int64))
+    out = one.predict(s, torch.zeros(1, 4, 5, dtype=torch.int64))
     for h in range(1, 6):
         torch.testing.assert_close(out[:, h - 1], s @ torch.linalg.matrix_power(A_MAT, h).T)
 

@@ -10,22 +10,18 @@ import pytest
 import torch
 from conftest import run_notebook
 
-from paperlib.config import APPENDIX, CONTROL_ENV_IDS, ParameterError
+from paperlib.config import APPENDIX, ParameterError
 from paperlib.control.agent import MeanActorCritic
 from paperlib.control.buffers import PopulationBuffer
 from paperlib.control.envs import EnvPopulation, Episodes
-from paperlib.control.experiments import CRITIC_LR, TUNING_SEED
-from paperlib.control.models import MultiStepModel, OneStepModel, TerminationModel
+from paperlib.control.experiments import TUNING_SEED
+from paperlib.control.models import Composed, MultiStepModel, OneStepModel, TerminationModel
 from paperlib.control.planning import CRITICS, algorithm1_target, bootstrap_exponent, n_step_target
 from paperlib.control.planning_experiment import (
     CONTROL_VARIANTS,
-    LEARNER_CRITIC_LR,
-    REWARD_LR,
     SPEC,
-    TERMINATION,
     PlanningConfig,
     PlanningExperiment,
-    TerminationHyperparams,
     episode_auroc,
     learner_critic_lr,
     populations,
@@ -34,7 +30,7 @@ from paperlib.control.planning_experiment import (
     run_planning_grid,
     run_robustness,
 )
-from paperlib.control.rollout import policy_rollout, sample_multi_step, sample_one_step
+from paperlib.control.rollout import policy_rollout
 from paperlib.control.tuning import (
     DOMAIN,
     LEARNER,
@@ -49,6 +45,7 @@ from paperlib.control.tuning import (
     tuned_horizons,
     tuning_path,
 )
+from paperlib.domains import CONTROL_ENV_IDS, DOMAINS, TerminationHyperparams, domain
 from paperlib.util.rng import RunStreams, run_seeds
 
 A_MAT = np.array([[0.9, 0.2], [-0.2, 0.9]])
@@ -65,6 +62,13 @@ FAST = replace(
 )
 
 
+class Stepper(Composed):
+    """A transition model from a hand-written step (s, a) -> s′."""
+
+    def __init__(self, step):
+        self.step = step
+
+
 def linear_world(action_of_state=None, terminal=None):
     """A fake agent and sampler on s' = A s + B[:, a] with r = c·s', V = v·s: a deterministic policy
     taking action 0, or ``action_of_state``; survival from ``terminal`` (None: never ends)."""
@@ -78,7 +82,7 @@ def linear_world(action_of_state=None, terminal=None):
 
     def sampler(s0, a0, n, key):
         return policy_rollout(
-            lambda i, s, a: s[i] @ A.T + B.T[a[i]],
+            Stepper(lambda s, a: s @ A.T + B.T[a]),
             probs,
             s0,
             a0,
@@ -143,7 +147,7 @@ def test_a_predicted_terminal_stops_reward_and_bootstrap():
 
     def sampler(s0, a0, n, key):
         return policy_rollout(
-            lambda i, s, a: s[i] + torch.tensor([1.0, 0.0]),
+            Stepper(lambda s, a: s + torch.tensor([1.0, 0.0])),
             agent.probs,
             s0,
             a0,
@@ -169,7 +173,7 @@ def test_k_rollouts_are_averaged():
 
     def sampler(s0, a0, n, key):
         ro = policy_rollout(
-            lambda i, s, a: s[i] @ A.T + B.T[a[i]],
+            Stepper(lambda s, a: s @ A.T + B.T[a]),
             agent.probs,
             s0,
             a0,
@@ -348,8 +352,8 @@ def test_the_reward_and_termination_settings_are_the_best_of_their_committed_che
     for env_id in CONTROL_ENV_IDS:
         rewards, ends = reward_lr_evidence(env_id), termination_evidence(env_id)
         assert set(rewards["reward_lr"]) == set(reward_check_lrs(env_id)) and (rewards["seed"] == TUNING_SEED).all()
-        assert REWARD_LR[env_id] == best_reward_lr(rewards), env_id
-        th = TERMINATION[env_id]
+        assert domain(env_id).reward_lr == best_reward_lr(rewards), env_id
+        th = domain(env_id).termination
         assert set(zip(ends["lr"], ends["batches_per_episode"])) == set(TERMINATION_CHECK)
         assert (ends["seed"] == TUNING_SEED).all() and (th.lr, th.batches_per_episode) == best_termination(ends)
 
@@ -371,12 +375,12 @@ def test_single_head_evaluation_equals_all_heads():
     model.target_mean.normal_()
     policy = lambda s: torch.softmax(torch.stack([s[..., 0], -s[..., 1]], -1), -1)  # noqa: E731
     s0, a0 = torch.randn(2, 6, 2), torch.randint(0, 2, (2, 6))
-    ro = sample_multi_step(model, policy, s0, a0, 5, streams, ("plan", 0))
+    ro = policy_rollout(model, policy, s0, a0, 5, streams, ("plan", 0))
     for i in range(1, 6):  # ŝᵢ = T̂ⁱ(s₀, a₀…a_{i−1}), from the predict that evaluates every head
         every_head = model.predict(s0, ro.actions[:, :i].permute(0, 2, 1))[:, i - 1]
         torch.testing.assert_close(ro.states[:, i], every_head)
     one = OneStepModel(streams, 2, 2, hidden=8, lr=1e-3, batches=1, batch_size=4)
-    torch.testing.assert_close(one.predict(s0, a0), one._heads(s0[:, None], a0[:, None, :, None])[:, 0])
+    torch.testing.assert_close(one.step(s0, a0), one._heads(s0[:, None], a0[:, None, :, None])[:, 0])
 
 
 def test_samplers_share_their_random_draws():
@@ -385,9 +389,9 @@ def test_samplers_share_their_random_draws():
     multi = MultiStepModel(streams, 2, 2, horizon=4, hidden=8, lr=1e-3, batches=1, batch_size=4)
     coin = lambda s: torch.tensor([0.5, 0.5]).expand(*s.shape[:-1], 2)  # noqa: E731 - any state, same probs
     s0, a0 = torch.randn(2, 16, 2), torch.randint(0, 2, (2, 16))
-    a = sample_one_step(one, coin, s0, a0, 4, streams, ("plan", 3, 1)).actions
-    b = sample_multi_step(multi, coin, s0, a0, 4, streams, ("plan", 3, 1)).actions
-    c = sample_multi_step(multi, coin, s0, a0, 4, streams, ("plan", 3, 2)).actions
+    a = policy_rollout(one, coin, s0, a0, 4, streams, ("plan", 3, 1)).actions
+    b = policy_rollout(multi, coin, s0, a0, 4, streams, ("plan", 3, 1)).actions
+    c = policy_rollout(multi, coin, s0, a0, 4, streams, ("plan", 3, 2)).actions
     assert torch.equal(a, b) and not torch.equal(b, c)
 
 
@@ -464,16 +468,18 @@ def test_tuning_and_reported_seeds_are_disjoint():
 def test_the_domain_step_size_is_the_best_of_its_committed_sweep():
     """The primary protocol: TD(0)'s best return AUC over the appendix's list, every value on 20 runs of the
     same tuning seeds at the paper preset's budget; the learner of 01_accuracy uses it too."""
-    for env_id, lr in CRITIC_LR.items():
+    for env_id in CONTROL_ENV_IDS:
+        lr = domain(env_id).critic_lr
         table = pd.read_csv(tuning_path(env_id, "domain"))
         assert set(table["critic_lr"]) == set(APPENDIX[env_id].critic_lrs)
         assert (table["seed"] == TUNING_SEED).all() and (table["runs"] == DOMAIN.runs_per_lr).all()
-        assert (table["episodes"] == DOMAIN.episodes[env_id]).all() and set(table["critic"]) == {"model_free"}
+        assert (table["episodes"] == DOMAIN.episodes(env_id)).all() and set(table["critic"]) == {"model_free"}
         assert best_step_sizes(table) == {0: lr}, env_id
 
 
 def test_learner_step_sizes_are_the_best_of_their_committed_sweeps():
-    for env_id, chosen in LEARNER_CRITIC_LR.items():
+    for env_id in CONTROL_ENV_IDS:
+        chosen = domain(env_id).learner_critic_lr
         for critic in LEARNER.critics:
             table = pd.read_csv(tuning_path(env_id, "learner", critic))
             assert set(table["critic_lr"]) == set(APPENDIX[env_id].critic_lrs)
@@ -486,14 +492,14 @@ def test_learner_step_sizes_are_the_best_of_their_committed_sweeps():
 
 def test_the_n_equals_1_one_step_and_multi_step_critics_share_their_step_size():
     """At n = 1 the two critics are the same estimator: under either protocol they get one step size."""
-    for env_id in CRITIC_LR:
+    for env_id in CONTROL_ENV_IDS:
         for step_sizes in ("domain", "per_learner"):
             lrs = [
                 PlanningConfig(env_id=env_id, critic=c, horizons=(1,), step_sizes=step_sizes).slot_critic_lrs()
                 for c in ("one_step", "multi_step")
             ]
             assert lrs[0] == lrs[1], (env_id, step_sizes)
-        assert learner_critic_lr(env_id, "multi_step", 1) == LEARNER_CRITIC_LR[env_id][("one_step", 1)]
+        assert learner_critic_lr(env_id, "multi_step", 1) == domain(env_id).learner_critic_lr[("one_step", 1)]
     with pytest.raises(ParameterError, match="'horizons'.*tuned step size"):
         learner_critic_lr("CartPole-v1", "one_step", 2)
     with pytest.raises(ParameterError, match="'horizons'.*tuned step size"):
@@ -504,8 +510,9 @@ def test_robustness_reruns_only_the_learners_whose_step_size_differs(monkeypatch
     """Every learner of the robustness grid at its own step size: the learners whose own step size is the
     domain's are their primary runs, bit for bit the same as running them again at that step size."""
     env_id = "CartPole-v1"
-    own = {k: CRITIC_LR[env_id] for k in LEARNER_CRITIC_LR[env_id]} | {("one_step", 3): 0.1}
-    monkeypatch.setitem(LEARNER_CRITIC_LR, env_id, own)
+    d = domain(env_id)
+    own = {k: d.critic_lr for k in d.learner_critic_lr} | {("one_step", 3): 0.1}
+    monkeypatch.setitem(DOMAINS, env_id, replace(d, learner_critic_lr=own))
     kw = dict(env_id=env_id, critics=["model_free", "one_step"], horizons=[1, 3], runs=2, episodes=3, hyperparams=FAST)
     assert robustness_populations(env_id, kw["critics"], kw["horizons"]) == [("one_step", (3,))]
     primary = run_planning_grid(progress=False, **kw)

@@ -12,6 +12,7 @@ import pytest
 
 from paperlib.config import repo_root
 from paperlib.control import experiments, planning_experiment
+from paperlib.domains import domain
 from paperlib.runners.cli import main
 from paperlib.runners.execution import notebook_specs
 from paperlib.runners.publish import parameter_drift
@@ -26,7 +27,7 @@ def test_papermill_with_a_domain_gets_what_reproduce_gives_it(spec):
         by_hand = spec.resolve({"preset": "quick", "env_id": subdir, "output_dir": "x"})
         assert by_hand == spec.resolve({**job, "preset": "quick", "output_dir": "x"})
     acrobot = spec.resolve({"preset": "quick", "env_id": "Acrobot-v1", "output_dir": "x"})
-    assert acrobot.episodes == experiments.DOMAIN_EPISODES["quick"]["Acrobot-v1"] == 50
+    assert acrobot.episodes == domain("Acrobot-v1").episodes["quick"] == 50
 
 
 def test_the_jupyter_defaults_are_the_default_domains_run():

@@ -73,7 +73,8 @@ def test_a_notebooks_stamp_covers_the_engine_it_runs_and_nothing_else(tmp_path):
         n: {p.relative_to(repo_root() / "paperlib").as_posix() for p in publish.engine_modules(nb)}
         for n, nb in (("01", accuracy), ("03", breakout))
     }
-    assert {"control/models.py", "control/nets.py", "evidence/claims.py", "plots/accuracy.py"} <= names["01"]
+    engine = {"control/models.py", "control/nets.py", "evidence/claims/__init__.py", "evidence/verdicts.py"}
+    assert engine | {"plots/accuracy.py"} <= names["01"]
     assert not any(n.startswith(("breakout/", "runners/")) for n in names["01"])
     assert {"breakout/models.py", "breakout/objects.py"} <= names["03"]
     assert not any(n.startswith(("control/", "runners/")) for n in names["03"])

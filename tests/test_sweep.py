@@ -407,7 +407,8 @@ def test_a_changed_engine_source_marks_finished_blocks_older_and_a_plot_or_a_cla
     with open(code / "paperlib" / "plots" / "accuracy.py", "a") as f:
         f.write("\n# a change to a figure\n")
     assert sweep.older_blocks(tasks, base, code) == [] and sweep.outdated_derived(tasks, base, code) == []
-    with open(code / "paperlib" / "evidence" / "claims.py", "a") as f:  # what a merge computes, not a block
+    # what a merge computes, not a block
+    with open(code / "paperlib" / "evidence" / "claims" / "planning.py", "a") as f:
         f.write("\n# a change to the claims\n")
     assert sweep.older_blocks(tasks, base, code) == []
     assert sweep.outdated_derived(tasks, base, code) == [merge.name]  # it runs again

@@ -26,7 +26,7 @@ from ..config import (
 )
 from ..config import resolve_device as config_resolve_device
 from ..evidence import claims
-from ..evidence.claims import TRAINED, trained_table
+from ..evidence.claims.breakout import TRAINED, trained_table
 from ..evidence.stats import CURVE_RESAMPLES, interval_table
 from ..util.results import save_torch
 from ..util.rng import RunStreams, run_seeds

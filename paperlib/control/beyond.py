@@ -17,7 +17,7 @@ import pandas as pd
 from ..config import (
     BLOCK_PARAMS,
     CONTROL_DEVICE_PARAM,
-    CONTROL_ENV_IDS,
+    PRESETS,
     Block,
     NotebookParams,
     NotebookSpec,
@@ -25,10 +25,11 @@ from ..config import (
     resolve_device,
     run_blocks,
 )
+from ..domains import CONTROL_ENV_IDS, domain
 from ..util.results import check_rows, ordered, read_meta
 from .dynamics import ORACLE_ENV_IDS
-from .envs import OBSERVE, POSITIONS
-from .experiments import DOMAIN_EPISODES, MODELS, TUNING_SEED, AccuracyConfig, run_accuracy
+from .envs import OBSERVE
+from .experiments import MODELS, TUNING_SEED, AccuracyConfig, run_accuracy
 from .planning import ALL_CRITICS, TRUE_RT_CRITICS
 from .planning_experiment import (
     PLANNING_CRITICS,
@@ -41,21 +42,11 @@ from .planning_experiment import (
 
 PARTS = ("accuracy", "planning")  # what a run of 05 computes (a sweep block computes one)
 
-# The quick preset is sized to fit beside 01 and 02 in `make reproduce`: 6-8 minutes per domain on one
-# core of the 2-core machine (outputs/quick/timings.csv). Measured before it was run (base seed 3, R = 5,
-# H = 10): the accuracy part, both settings, 150 s on Cart Pole (30 episodes), 82 s on Acrobot (15),
-# 147 s on Lunar Lander (30); the planning part on Cart Pole 200 s. The paper preset gives every domain
-# 01's and 02's episodes.
-BEYOND_EPISODES = {
-    "quick": {"CartPole-v1": 30, "Acrobot-v1": 15, "LunarLander-v3": 30},
-    "paper": DOMAIN_EPISODES["paper"],
-}
-
 
 def _critics(env_id: str, quick: bool) -> list[str]:
     """The critics a preset plans with on ``env_id``: those needing the simulator's dynamics only where
-    paperlib has them in torch (``dynamics.ORACLE_ENV_IDS``); at the quick preset Lunar Lander plans with
-    TD(0), the multi-step and the unrolled model only (its episodes are the longest)."""
+    paperlib has them in torch (``Domain.simulator``); at the quick preset a domain without them (Lunar
+    Lander, whose episodes are the longest) plans with TD(0), the multi-step and the unrolled model only."""
     if env_id in ORACLE_ENV_IDS:
         return list(ALL_CRITICS)
     if quick:
@@ -63,13 +54,23 @@ def _critics(env_id: str, quick: bool) -> list[str]:
     return [c for c in ALL_CRITICS if c not in TRUE_RT_CRITICS]
 
 
-BEYOND_DOMAINS = {
-    preset: {
-        env_id: dict(episodes=BEYOND_EPISODES[preset][env_id], critics=_critics(env_id, preset == "quick"))
-        for env_id in CONTROL_ENV_IDS
-    }
-    for preset in BEYOND_EPISODES
-} | {"smoke": {"LunarLander-v3": dict(critics=_critics("LunarLander-v3", quick=False))}}
+def _beyond_domains() -> dict[str, dict[str, dict]]:
+    """Each preset's episodes (``Domain.beyond_episodes``, else ``Domain.episodes``: the paper preset
+    gives 01's and 02's) and critics per domain; at smoke, the critics of a domain without a simulator."""
+    out: dict[str, dict[str, dict]] = {}
+    for preset in PRESETS:
+        for env_id in CONTROL_ENV_IDS:
+            d = domain(env_id)
+            episodes = d.beyond_episodes.get(preset, d.episodes.get(preset))
+            critics = dict(critics=_critics(env_id, preset == "quick"))
+            if episodes is not None:
+                out.setdefault(preset, {})[env_id] = dict(episodes=episodes) | critics
+            elif env_id not in ORACLE_ENV_IDS:
+                out.setdefault(preset, {})[env_id] = critics
+    return out
+
+
+BEYOND_DOMAINS = _beyond_domains()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -191,20 +192,15 @@ def planning_part(p: BeyondParams, out: Path, progress: bool = True) -> Planning
 
 
 def observation_table(env_ids: tuple[str, ...] = CONTROL_ENV_IDS) -> pd.DataFrame:
-    """What ``observe="positions"`` keeps of each domain's observation (``envs.POSITIONS``)."""
-    names = {
-        "CartPole-v1": ["x", "ẋ", "θ", "θ̇"],
-        "Acrobot-v1": ["cos θ₁", "sin θ₁", "cos θ₂", "sin θ₂", "θ̇₁", "θ̇₂"],
-        "LunarLander-v3": ["x", "y", "vx", "vy", "angle", "angular velocity", "left leg", "right leg"],
-    }
+    """What ``observe="positions"`` keeps of each domain's observation (``Domain.positions``)."""
     rows = []
     for env_id in env_ids:
-        keep = POSITIONS[env_id]
+        d = domain(env_id)
         rows.append(
             {
                 "env_id": env_id,
-                "kept": ", ".join(n for i, n in enumerate(names[env_id]) if i in keep),
-                "hidden": ", ".join(n for i, n in enumerate(names[env_id]) if i not in keep),
+                "kept": ", ".join(n for i, n in enumerate(d.state_labels) if i in d.positions),
+                "hidden": ", ".join(n for i, n in enumerate(d.state_labels) if i not in d.positions),
             }
         )
     return pd.DataFrame(rows)
@@ -243,6 +239,21 @@ def _beyond_blocks(p: BeyondParams, runs_per_task: int) -> list[Block]:
                     )
                 )
     return blocks
+
+
+_BEYOND_QUICK = dict(
+    seed=0,
+    env_id="CartPole-v1",
+    runs=5,
+    parts=list(PARTS),
+    max_horizon=10,
+    models=list(MODELS),
+    observations=list(OBSERVE),
+    horizons=[1, 3, 10],
+    device="cpu",
+    first_run=0,
+    from_sweep=False,
+)
 
 
 class BeyondSpec(NotebookSpec):
@@ -285,47 +296,16 @@ SPEC = BeyondSpec(
         *BLOCK_PARAMS,
     ),
     presets={
-        "smoke": dict(
-            seed=0,
-            env_id="CartPole-v1",
-            runs=2,
-            episodes=3,
-            parts=list(PARTS),
-            max_horizon=4,
-            models=list(MODELS),
-            observations=list(OBSERVE),
-            horizons=[1, 3],
-            critics=list(ALL_CRITICS),
-            device="cpu",
-            first_run=0,
-            from_sweep=False,
-        ),
-        "quick": dict(
-            seed=0,
-            env_id="CartPole-v1",
-            runs=5,
-            parts=list(PARTS),
-            max_horizon=10,
-            models=list(MODELS),
-            observations=list(OBSERVE),
-            horizons=[1, 3, 10],
-            device="cpu",
-            first_run=0,
-            from_sweep=False,
-        ),
-        "paper": dict(
-            seed=0,
-            env_id="CartPole-v1",
-            runs=50,
-            parts=list(PARTS),
-            max_horizon=30,
-            models=list(MODELS),
-            observations=list(OBSERVE),
-            horizons=[1, 2, 3, 5, 7, 10],
-            device="cpu",
-            first_run=0,
-            from_sweep=False,
-        ),
+        "smoke": {
+            **_BEYOND_QUICK,
+            "runs": 2,
+            "episodes": 3,
+            "max_horizon": 4,
+            "horizons": [1, 3],
+            "critics": list(ALL_CRITICS),
+        },
+        "quick": _BEYOND_QUICK,
+        "paper": {**_BEYOND_QUICK, "runs": 50, "max_horizon": 30, "horizons": [1, 2, 3, 5, 7, 10]},
     },
     domains=BEYOND_DOMAINS,
     blocks=_beyond_blocks,

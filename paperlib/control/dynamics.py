@@ -5,6 +5,7 @@ s₀ and stepped under aᵢ ~ π, for every rollout of every run at once. gymnas
 float64 on the states' device, from the observation (Cart Pole's is its state; Acrobot's gives its
 angles by atan2), each step's observation rounded to float32 as the environment returns it;
 ``tests/test_beyond_models.py`` checks them against the environments stepped from the same states.
+Each is a ``models.Transition`` (a composed one), so the rollouts treat it as they treat a learned model.
 """
 
 from __future__ import annotations
@@ -14,11 +15,13 @@ import math
 import torch
 
 from ..config import Param
+from ..domains import DOMAINS
+from .models import Composed
 
-ORACLE_ENV_IDS: tuple[str, ...] = ("CartPole-v1", "Acrobot-v1")
+ORACLE_ENV_IDS: tuple[str, ...] = tuple(e for e, d in DOMAINS.items() if d.simulator)  # Domain.simulator
 
 
-class CartPoleDynamics:
+class CartPoleDynamics(Composed):
     """gymnasium's CartPole-v1 (Euler integration, reward 1 on every step, the terminal one included)."""
 
     gravity, masscart, masspole, length, force_mag, tau = 9.8, 1.0, 0.1, 0.5, 10.0, 0.02
@@ -55,7 +58,7 @@ class CartPoleDynamics:
         return torch.ones(action.shape, device=action.device)
 
 
-class AcrobotDynamics:
+class AcrobotDynamics(Composed):
     """gymnasium's Acrobot-v1 ("book" dynamics, one RK4 step of dt = 0.2, no torque noise)."""
 
     dt, m1, m2, l1, lc1, lc2, moi, g = 0.2, 1.0, 1.0, 1.0, 0.5, 0.5, 1.0, 9.8
@@ -116,4 +119,4 @@ def _wrap(x: torch.Tensor) -> torch.Tensor:
 def true_dynamics(env_id: str) -> CartPoleDynamics | AcrobotDynamics:
     """The simulator of ``env_id`` as a batched model (``step``, ``reward``, ``terminal``)."""
     Param("env_id", "str", "a domain whose dynamics paperlib has in torch", ORACLE_ENV_IDS).check(env_id)
-    return CartPoleDynamics() if env_id == "CartPole-v1" else AcrobotDynamics()
+    return globals()[DOMAINS[env_id].simulator]()

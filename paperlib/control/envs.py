@@ -9,7 +9,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ..config import CONTROL_ENV_IDS, Param
+from ..config import Param
+from ..domains import domain
 
 
 def action_windows(
@@ -86,22 +87,16 @@ class Episodes:
 
 
 def check_env_id(env_id: str) -> str:
-    return Param("env_id", "str", "control domain", CONTROL_ENV_IDS).check(env_id)
+    return domain(env_id).env_id
 
 
 OBSERVE = ("full", "positions")
-# What ``observe="positions"`` keeps of each domain's observation: every component but the velocities.
-POSITIONS = {
-    "CartPole-v1": (0, 2),  # x, θ (drops ẋ, θ̇)
-    "Acrobot-v1": (0, 1, 2, 3),  # cos θ₁, sin θ₁, cos θ₂, sin θ₂ (drops θ̇₁, θ̇₂)
-    "LunarLander-v3": (0, 1, 4, 6, 7),  # x, y, angle, the two leg contacts (drops vx, vy, angular velocity)
-}
 
 
 def observed_columns(env_id: str, observe: str, obs_dim: int) -> tuple[int, ...]:
     """The components of ``env_id``'s observation an agent and its models see under ``observe``."""
     Param("observe", "str", "what of the state the agent and the models see", OBSERVE).check(observe)
-    return tuple(range(obs_dim)) if observe == "full" else POSITIONS[check_env_id(env_id)]
+    return tuple(range(obs_dim)) if observe == "full" else domain(env_id).positions
 
 
 class EnvPopulation:

@@ -16,11 +16,10 @@ import torch
 from tqdm import tqdm
 
 from ..config import (
-    APPENDIX,
     BLOCK_PARAMS,
     CONTROL_DEVICE_PARAM,
-    CONTROL_ENV_IDS,
     DEVICES,
+    PRESETS,
     TARGETS,
     Block,
     ControlHyperparams,
@@ -31,6 +30,7 @@ from ..config import (
     run_blocks,
     torch_threads,
 )
+from ..domains import CONTROL_ENV_IDS, domain
 from ..util.results import check_rows, ordered, read_meta
 from ..util.rng import RunStreams, run_seeds
 from .agent import MeanActorCritic, TargetFn
@@ -39,26 +39,13 @@ from .envs import OBSERVE, EnvPopulation, Episodes, check_env_id
 from .models import LinearModel, MultiStepModel, OneStepModel, UnrolledModel
 from .rollout import HorizonErrors, prediction_errors
 
-# The critic step size of each domain (the primary protocol of ``paperlib.control.tuning``): the learner of
-# 01_accuracy and every critic of 02_planning at every horizon. "Tuned from the list" of the appendix
-# (config.APPENDIX) by `paperlib tune-critic --env-id E`: TD(0)'s best mean return AUC on the tuning
-# seeds (TUNING_SEED), at the paper preset's budget, 20 runs per value on the same seeds; the evidence
-# is committed as outputs/tuning/planning/domain_lr_<env>.csv and tests/test_planning.py checks these
-# are its best:
-#   Cart Pole, 300 episodes:  0.01: 275, 0.025: 319, 0.05: 297, 0.1: 262
-#   Acrobot, 300 episodes:  0.0005: -310, 0.001: -256, 0.0025: -276, 0.005: -324
-#   Lunar Lander, 1000 episodes:  0.005: -103, 0.01: -90, 0.025: -99
-CRITIC_LR: dict[str, float] = {"CartPole-v1": 0.025, "Acrobot-v1": 0.001, "LunarLander-v3": 0.01}
 TUNING_SEED = 9  # base seed of every tuning run; reported runs never use it
 
 
-# Intra-op threads of the control experiments' runners (``threads=None``: torch's own setting).
-# Their tensors are small: a population does thousands of sub-millisecond operations per episode,
-# and each one that wakes a second OpenMP thread pays for it. On the 2-core development machine,
-# while its host was contended, two threads were up to 3.8x slower than one (an Acrobot planning
-# population); while it was quiet, two were up to 1.7x faster (an accuracy population of 10 runs).
-# One thread is never the catastrophic case, makes a run's numbers independent of the machine's
-# core count, and leaves the other cores to other runs (one single-threaded process per core).
+# Intra-op threads of the control experiments' runners (``threads=None``: torch's own setting). Their
+# tensors are small, and each operation that wakes a second OpenMP thread pays for it (the measurements:
+# docs/performance.md, "Threads"); one thread also makes a run's numbers independent of the machine's core
+# count and leaves the other cores to other runs.
 CONTROL_THREADS = 1
 
 
@@ -73,7 +60,7 @@ class AccuracyConfig:
     seed: int = 0
     first_run: int = 0  # runs first_run … first_run + runs − 1 (a block of a sweep): run r has seed r's stream
     target: str = "delta"  # both models regress s_{t+l} − s_t ("delta") or s_{t+l} ("absolute")
-    critic_lr: float | None = None  # None: CRITIC_LR[env_id]
+    critic_lr: float | None = None  # None: the domain's (domains.Domain.critic_lr)
     transition_lr: float | None = None  # None: the appendix value (tuned for the one-step model)
     hyperparams: ControlHyperparams | None = None  # None: the appendix column of env_id
     # True: every optimizer keeps one step count for all its networks, the behaviour before per-row
@@ -100,7 +87,7 @@ class AccuracyConfig:
 
     @property
     def hp(self) -> ControlHyperparams:
-        return self.hyperparams or APPENDIX[self.env_id]
+        return self.hyperparams or domain(self.env_id).hp
 
 
 def check_population_device(device: str) -> str:
@@ -180,7 +167,7 @@ class AccuracyExperiment(PopulationExperiment):
     ):
         self.cfg = cfg
         hp = cfg.hp
-        lr = critic_lr if critic_lr is not None else (cfg.critic_lr or CRITIC_LR[cfg.env_id])
+        lr = critic_lr if critic_lr is not None else (cfg.critic_lr or domain(cfg.env_id).critic_lr)
         seeds = seeds if seeds is not None else run_seeds(cfg.seed, cfg.runs, cfg.first_run)
         super().__init__(cfg.env_id, seeds, hp, lr, cfg.device, cfg.observe)
         d, A = self.envs.obs_dim, self.envs.n_actions
@@ -337,22 +324,14 @@ def load_accuracy(cfg: AccuracyConfig, out: Path, suffix: str = "") -> AccuracyR
     return AccuracyResult(cfg, err, returns, float(read_meta(paths[0]).get("seconds", float("nan"))))
 
 
-# The episodes each preset gives a control domain, in 01_accuracy and 02_planning alike (smoke: the
-# preset's own). Acrobot's episodes run to the 500-step limit while its policy is poor and its model
-# batches are 8x larger, so at the quick preset it gets fewer; the paper gives no episode counts.
-DOMAIN_EPISODES = {
-    "quick": {"CartPole-v1": 100, "Acrobot-v1": 50, "LunarLander-v3": 100},
-    "paper": {"CartPole-v1": 300, "Acrobot-v1": 300, "LunarLander-v3": 1000},
-}
-
-
 def domain_presets(extra: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None) -> dict[str, dict[str, dict]]:
-    """A control notebook's ``NotebookSpec.domains``: each preset's episodes per domain, with ``extra``
-    (preset -> domain -> parameters) on top."""
+    """A control notebook's ``NotebookSpec.domains``: each preset's episodes per domain
+    (``domains.Domain.episodes``), with ``extra`` (preset -> domain -> parameters) on top."""
     extra, out = extra or {}, {}
-    for preset in sorted(set(DOMAIN_EPISODES) | set(extra)):
+    for preset in PRESETS:
         for env_id in CONTROL_ENV_IDS:
-            values = dict(episodes=DOMAIN_EPISODES[preset][env_id]) if preset in DOMAIN_EPISODES else {}
+            given = domain(env_id).episodes
+            values = dict(episodes=given[preset]) if preset in given else {}
             values.update(extra.get(preset, {}).get(env_id, {}))
             if values:
                 out.setdefault(preset, {})[env_id] = values
@@ -401,6 +380,18 @@ def _accuracy_blocks(p: AccuracyParams, runs_per_task: int) -> list[Block]:
     return blocks
 
 
+_ACCURACY_QUICK = dict(
+    seed=0,
+    env_id="CartPole-v1",
+    runs=10,
+    max_horizon=20,
+    target="delta",
+    compare_targets=False,
+    adam_check_episodes=0,
+    device="cpu",
+    first_run=0,
+    from_sweep=False,
+)
 SPEC = NotebookSpec(
     name="01_accuracy",
     title="Accuracy of one-step vs multi-step models while MAC learns (paper Fig. 3)",
@@ -422,43 +413,9 @@ SPEC = NotebookSpec(
         *BLOCK_PARAMS,
     ),
     presets={
-        "smoke": dict(
-            seed=0,
-            env_id="CartPole-v1",
-            runs=2,
-            episodes=4,
-            max_horizon=5,
-            target="delta",
-            compare_targets=False,
-            adam_check_episodes=2,
-            device="cpu",
-            first_run=0,
-            from_sweep=False,
-        ),
-        "quick": dict(
-            seed=0,
-            env_id="CartPole-v1",
-            runs=10,
-            max_horizon=20,
-            target="delta",
-            compare_targets=False,
-            adam_check_episodes=0,
-            device="cpu",
-            first_run=0,
-            from_sweep=False,
-        ),
-        "paper": dict(
-            seed=0,
-            env_id="CartPole-v1",
-            runs=50,
-            max_horizon=30,
-            target="delta",
-            compare_targets=False,
-            adam_check_episodes=0,
-            device="cpu",
-            first_run=0,
-            from_sweep=False,
-        ),
+        "smoke": {**_ACCURACY_QUICK, "runs": 2, "episodes": 4, "max_horizon": 5, "adam_check_episodes": 2},
+        "quick": _ACCURACY_QUICK,
+        "paper": {**_ACCURACY_QUICK, "runs": 50, "max_horizon": 30},
     },
     domains=ACCURACY_DOMAINS,
     blocks=_accuracy_blocks,

@@ -1,12 +1,13 @@
 """Learned models of a population's environments: transitions (one-step, multi-step, unrolled, linear), reward, ends.
 
 Every model holds R independent sets of weights (one per run) and shares the interface
-``predict`` / ``loss(windows)`` / ``update(buffer, episode)``.
+``predict`` / ``loss(windows)`` / ``update(buffer, episode)``; the transition models implement
+``Transition``, which says how each rolls out.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Callable, Protocol, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -33,10 +34,51 @@ def fit(model, sample: Callable[[int], Windows]) -> torch.Tensor:
 
 def default_head_groups(heads: int) -> int:
     """How many groups of heads a multi-step model's first layer is cut into (nets.HeadGroups; 1: the
-    dense layout). Measured on a training step, 50 runs, Cart Pole sizes, 2 threads (2026-12-15):
-    H = 10: 1 to 5 groups within 4% of each other (10.8-11.7 ms), so dense; H = 20: 41.6 ms dense,
-    35.6 / 32.2 / 34.2 ms in 2 / 3 / 5 groups; H = 30: 5 groups 1.75x faster than dense."""
+    dense layout): at 10 heads or fewer the groupings time alike, so dense; above, a group per six heads
+    or so (``benchmarks/population.py`` times a training step dense and grouped; docs/performance.md)."""
     return 1 if heads <= 10 else max(1, round(heads / 6))
+
+
+class Transition(Protocol):
+    """What the accuracy measurement and the planning rollouts ask of a transition model (in the
+    manner of mbrl-lib's ``Model``): its open-loop predictions along an action sequence, the next state
+    of a policy-conditional rollout, and its training."""
+
+    name: str
+    horizon: int | None  # the longest action sequence it predicts along; None: any (a composed model)
+
+    def predict(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """ŝ_l for l = 1…L along the actions: state (R, B, d), actions (R, B, L) -> (R, L, B, d)."""
+
+    def next_state(self, i: int, states: list[torch.Tensor], actions: list[torch.Tensor]) -> torch.Tensor:
+        """Step i of a rollout: [ŝ₀…ŝᵢ] (R, N, d) each, [a₀…aᵢ] (R, N) each -> ŝᵢ₊₁ (R, N, d)."""
+
+    def loss(self, w: Windows) -> torch.Tensor:
+        """The training loss on a batch of windows, summed over runs."""
+
+    def update(self, buffer: PopulationBuffer, episode: int) -> torch.Tensor:
+        """Train on the buffer after ``episode``; the mean loss."""
+
+
+class Composed:
+    """A one-step model's rollouts: ``step`` applied to its own output (Section 3.1)."""
+
+    horizon = None
+
+    def step(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def predict(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """ŝ_h = T̂¹(…T̂¹(T̂¹(s₀, a₀), a₁)…, a_{h−1}) for h = 1…L; actions (R, B, L) -> (R, L, B, d)."""
+        preds, s = [], state
+        for h in range(actions.shape[-1]):
+            s = self.step(s, actions[..., h])
+            preds.append(s)
+        return torch.stack(preds, 1)
+
+    def next_state(self, i: int, states: list[torch.Tensor], actions: list[torch.Tensor]) -> torch.Tensor:
+        """ŝᵢ₊₁ = T̂¹(ŝᵢ, aᵢ): each prediction is fed back as the next input."""
+        return self.step(states[i], actions[i])
 
 
 class TransitionModel:
@@ -166,7 +208,7 @@ class TransitionModel:
         )
 
 
-class OneStepModel(TransitionModel):
+class OneStepModel(Composed, TransitionModel):
     """T̂¹(s, a) ≈ E[s_{t+1} | s_t, a_t]; n-step predictions feed its own output back (Section 3.1)."""
 
     def __init__(
@@ -184,17 +226,9 @@ class OneStepModel(TransitionModel):
     ):
         super().__init__(streams, name, obs_dim, n_actions, [1], hidden, lr, batches, batch_size, target, **bounds)
 
-    def predict(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    def step(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """state (R, B, d), action (R, B) -> T̂¹(s, a) (R, B, d)."""
         return self.predict_head(1, state, action[..., None])
-
-    def rollout(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """ŝ_h = T̂¹(…T̂¹(T̂¹(s₀, a₀), a₁)…, a_{h−1}) for h = 1…L; actions (R, B, L) -> (R, L, B, d)."""
-        preds, s = [], state
-        for h in range(actions.shape[-1]):
-            s = self.predict(s, actions[..., h])
-            preds.append(s)
-        return torch.stack(preds, 1)
 
 
 class MultiStepModel(TransitionModel):
@@ -238,6 +272,11 @@ class MultiStepModel(TransitionModel):
         start = state[:, None].expand(-1, self.slots, -1, -1)
         return self._heads(start, padded[:, None].expand(-1, self.slots, -1, -1))[:, :L]
 
+    def next_state(self, i: int, states: list[torch.Tensor], actions: list[torch.Tensor]) -> torch.Tensor:
+        """ŝᵢ₊₁ = T̂ⁱ⁺¹(s₀, a₀…aᵢ) (Section 3.2, Algorithm 1): never a prediction fed back as input, and
+        step i evaluates the one network T̂ⁱ⁺¹ it needs."""
+        return self.predict_head(i + 1, states[0], torch.stack(actions, -1))
+
 
 class UnrolledModel(OneStepModel):
     """T̂¹(s, a) trained through its own rollouts: the error of its l-fold composition, averaged over
@@ -280,7 +319,7 @@ class UnrolledModel(OneStepModel):
         s, errors = w.start[:, 0], []
         for l in range(self.unroll):
             # Past an episode's end the rollout goes on with action 0; those steps are not scored.
-            s = self.predict(s, actions[:, 0, :, l].clamp(min=0))
+            s = self.step(s, actions[:, 0, :, l].clamp(min=0))
             errors.append((((s - truth[:, 0, :, l]) / self.loss_scale[:, l, None]) ** 2).mean(-1))
         sq = torch.stack(errors, -1)  # (R, B, H)
         live = torch.arange(self.unroll, device=sq.device) < steps[:, 0, :, None]
@@ -308,7 +347,7 @@ class UnrolledModel(OneStepModel):
         )
 
 
-class LinearModel:
+class LinearModel(Composed):
     """A one-step linear model, s_{t+1} − s_t ≈ [s̃_t, onehot(a_t)] W (or s_{t+1} itself), fitted in
     closed form to every transition of each run's buffer after each episode. Not the paper's.
 
@@ -347,22 +386,14 @@ class LinearModel:
         x = (state - self.state_mean[:, None]) / self.state_std[:, None]
         return torch.cat([x, F.one_hot(action.clamp(min=0), self.n_actions).float()], -1).double()
 
-    def predict(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    def step(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """state (R, B, d), action (R, B) -> ŝ_{t+1} (R, B, d)."""
         out = torch.bmm(self._features(state, action), self.weights).float()
         return torch.clamp(state + out if self.target == "delta" else out, self.low, self.high)
 
-    def rollout(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """ŝ_h for h = 1…L, composing the model: actions (R, B, L) -> (R, L, B, d)."""
-        preds, s = [], state
-        for h in range(actions.shape[-1]):
-            s = self.predict(s, actions[..., h])
-            preds.append(s)
-        return torch.stack(preds, 1)
-
     def loss(self, w: Windows) -> torch.Tensor:
         """Sum over runs of the one-step mean squared error in units of each state component's std."""
-        pred = self.predict(w.start[:, 0], w.actions[:, 0, :, 0])
+        pred = self.step(w.start[:, 0], w.actions[:, 0, :, 0])
         sq = (((pred - w.end[:, 0]) / self.state_std[:, None]) ** 2).mean((1, 2))
         return (sq * w.valid[:, 0]).sum()
 

@@ -10,34 +10,21 @@ from typing import Callable, Sequence
 
 import torch
 
+from ..critics import CRITIC_RECORDS
 from .agent import MeanActorCritic, TargetFn
 from .buffers import Windows
-from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel
-from .rollout import (
-    REAL_PARTS,
-    RealStep,
-    RewardFn,
-    Rollout,
-    TerminalFn,
-    policy_rollout,
-    sample_multi_step,
-    sample_one_step,
-)
+from .models import RewardModel, TerminationModel, Transition
+from .rollout import REAL_PARTS, RealStep, RewardFn, Rollout, TerminalFn, policy_rollout
 
-CRITICS: tuple[str, ...] = ("model_free", "model_free_nstep", "one_step", "multi_step")
-MODEL_CRITICS: tuple[str, ...] = ("one_step", "multi_step")  # the critics that plan with a learned model
+# Views of ``critics.CRITIC_RECORDS``, in its order.
+ALL_CRITICS: tuple[str, ...] = tuple(CRITIC_RECORDS)
+CRITICS: tuple[str, ...] = tuple(c.name for c in CRITIC_RECORDS.values() if c.paper)  # the paper's four
 # Beyond the paper: Algorithm 1 with the one-step model trained through its rollouts; with each learned
 # transition model given the simulator's reward and termination; and with the simulator itself.
-BEYOND_CRITICS: tuple[str, ...] = ("unrolled", "one_step_true_rt", "multi_step_true_rt", "oracle")
-ALL_CRITICS: tuple[str, ...] = CRITICS + BEYOND_CRITICS
-LEARNED_TRANSITION: dict[str, str] = {  # critic -> the transition model it learns
-    "one_step": "one_step",
-    "multi_step": "multi_step",
-    "unrolled": "unrolled",
-    "one_step_true_rt": "one_step",
-    "multi_step_true_rt": "multi_step",
-}
-TRUE_RT_CRITICS: tuple[str, ...] = ("one_step_true_rt", "multi_step_true_rt", "oracle")  # the simulator's r, done
+BEYOND_CRITICS: tuple[str, ...] = tuple(c.name for c in CRITIC_RECORDS.values() if not c.paper)
+MODEL_CRITICS: tuple[str, ...] = tuple(c for c in CRITICS if CRITIC_RECORDS[c].transition)  # plan with a model
+LEARNED_TRANSITION: dict[str, str] = {c.name: c.transition for c in CRITIC_RECORDS.values() if c.transition}
+TRUE_RT_CRITICS: tuple[str, ...] = tuple(c.name for c in CRITIC_RECORDS.values() if c.simulator)
 BOOTSTRAPS: tuple[str, ...] = ("gamma_n", "paper")  # paperlib's default first
 PLAN_STREAM = "plan"  # every model-based target draws its rollout actions from this stream
 
@@ -165,28 +152,12 @@ def algorithm1_target(
     return target
 
 
-def model_sampler(
-    transition: OneStepModel | MultiStepModel,
-    agent: MeanActorCritic,
-    reward: RewardFn,
-    terminal: TerminalFn,
-) -> Sampler:
-    """Policy-conditional rollouts of a learned model under the agent's policy, with R̂ and P̂(terminal)
-    (a learned model's ``predict``, or the simulator's own)."""
-    sample = sample_multi_step if isinstance(transition, MultiStepModel) else sample_one_step
+def model_sampler(transition: Transition, agent: MeanActorCritic, reward: RewardFn, terminal: TerminalFn) -> Sampler:
+    """Policy-conditional rollouts of a transition model under the agent's policy, with R̂ and P̂(terminal)
+    (a learned model's ``predict``, or the simulator's own; ``dynamics`` is a transition model too)."""
 
     def sampler(s0: torch.Tensor, a0: torch.Tensor, n: int, key: tuple, real: RealStep | None = None) -> Rollout:
-        return sample(transition, agent.probs, s0, a0, n, agent.streams, key, reward, terminal, real)
-
-    return sampler
-
-
-def simulator_sampler(true, agent: MeanActorCritic) -> Sampler:
-    """Rollouts of the simulator itself (``dynamics.true_dynamics``) from each s₀ under the agent's policy."""
-
-    def sampler(s0: torch.Tensor, a0: torch.Tensor, n: int, key: tuple) -> Rollout:
-        step = lambda i, s, a: true.step(s[i], a[i])  # noqa: E731
-        return policy_rollout(step, agent.probs, s0, a0, n, agent.streams, key, true.reward, true.terminal)
+        return policy_rollout(transition, agent.probs, s0, a0, n, agent.streams, key, reward, terminal, real)
 
     return sampler
 
@@ -197,7 +168,7 @@ def critic_target(
     n: int | Sequence[int] | torch.Tensor,
     rollouts: int = 1,
     bootstrap: str = "gamma_n",
-    transition: OneStepModel | MultiStepModel | None = None,
+    transition: Transition | None = None,
     reward: RewardModel | None = None,
     termination: TerminationModel | None = None,
     true=None,
@@ -215,7 +186,7 @@ def critic_target(
     if critic in TRUE_RT_CRITICS and true is None:
         raise ValueError(f"critic {critic!r} needs the simulator's dynamics ('true')")
     if critic == "oracle":
-        return algorithm1_target(agent, simulator_sampler(true, agent), n, rollouts, bootstrap)
+        return algorithm1_target(agent, model_sampler(true, agent, true.reward, true.terminal), n, rollouts, bootstrap)
     if critic in LEARNED_TRANSITION:
         if critic in TRUE_RT_CRITICS:
             reward_fn, terminal_fn = true.reward, true.terminal

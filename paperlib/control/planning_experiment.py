@@ -19,10 +19,8 @@ import torch
 from tqdm import tqdm
 
 from ..config import (
-    APPENDIX,
     BLOCK_PARAMS,
     CONTROL_DEVICE_PARAM,
-    CONTROL_ENV_IDS,
     Block,
     ControlHyperparams,
     NotebookParams,
@@ -32,13 +30,14 @@ from ..config import (
     run_blocks,
     torch_threads,
 )
+from ..critics import CRITIC_RECORDS
+from ..domains import CONTROL_ENV_IDS, TerminationHyperparams, domain
 from ..util.results import check_rows, ordered
 from ..util.rng import run_seeds
 from .dynamics import true_dynamics
 from .envs import Episodes, check_env_id, time_sum
 from .experiments import (
     CONTROL_THREADS,
-    CRITIC_LR,
     TUNING_SEED,
     PopulationExperiment,
     check_population_device,
@@ -49,48 +48,7 @@ from .models import MultiStepModel, OneStepModel, RewardModel, TerminationModel,
 from .planning import ALL_CRITICS, BOOTSTRAPS, CRITICS, LEARNED_TRANSITION, TRUE_RT_CRITICS, critic_target
 from .rollout import REAL_PARTS, prediction_errors
 
-PLANNING_CRITICS = (*LEARNED_TRANSITION, "oracle")  # the critics that roll a model out (Algorithm 1)
-
-# The robustness protocol's critic step size per (critic, n) ("learner" in ``paperlib.control.tuning``): each
-# learner's own best return AUC on tuning seeds at the quick preset's budget, committed as
-# outputs/tuning/planning/learner_lr_<env>_<critic>.csv; tests/test_planning.py checks these are its
-# best. The multi-step critic at n = 1 is the one-step critic's estimator and takes its value.
-# The primary protocol gives every critic at every n the domain's one step size, experiments.CRITIC_LR.
-LEARNER_CRITIC_LR: dict[str, dict[tuple[str, int], float]] = {
-    "CartPole-v1": {
-        ("model_free", 0): 0.01,
-        ("model_free_nstep", 1): 0.01,
-        ("model_free_nstep", 3): 0.025,
-        ("model_free_nstep", 10): 0.025,
-        ("one_step", 1): 0.05,
-        ("one_step", 3): 0.025,
-        ("one_step", 10): 0.01,
-        ("multi_step", 3): 0.025,
-        ("multi_step", 10): 0.01,
-    },
-    "Acrobot-v1": {
-        ("model_free", 0): 0.001,
-        ("model_free_nstep", 1): 0.001,
-        ("model_free_nstep", 3): 0.0025,
-        ("model_free_nstep", 10): 0.005,
-        ("one_step", 1): 0.005,
-        ("one_step", 3): 0.001,
-        ("one_step", 10): 0.005,
-        ("multi_step", 3): 0.001,
-        ("multi_step", 10): 0.0025,
-    },
-    "LunarLander-v3": {
-        ("model_free", 0): 0.025,
-        ("model_free_nstep", 1): 0.025,
-        ("model_free_nstep", 3): 0.025,
-        ("model_free_nstep", 10): 0.01,
-        ("one_step", 1): 0.025,
-        ("one_step", 3): 0.025,
-        ("one_step", 10): 0.01,
-        ("multi_step", 3): 0.025,
-        ("multi_step", 10): 0.025,
-    },
-}
+PLANNING_CRITICS = tuple(c.name for c in CRITIC_RECORDS.values() if c.rolls_out)  # Algorithm 1's critics
 
 # The n = 1 control: the one-step critic at n = 1 with each subset of its learned parts (rollout.REAL_PARTS:
 # next state, reward, terminal flag) replaced by the sampled transition's real one. "none" is the one-step
@@ -101,47 +59,16 @@ STEP_SIZES = ("domain", "per_learner")  # PlanningConfig.step_sizes: the primary
 
 
 def learner_critic_lr(env_id: str, critic: str, n: int) -> float:
-    """The robustness protocol's step size of learner (critic, n) on ``env_id``."""
+    """The robustness protocol's step size of learner (critic, n) on ``env_id`` (``Domain.learner_critic_lr``).
+    The multi-step critic at n = 1 is the one-step critic's estimator and takes its value."""
     key = ("one_step", 1) if (critic, n) == ("multi_step", 1) else (critic, n)
-    tuned = LEARNER_CRITIC_LR[env_id]
+    tuned = domain(env_id).learner_critic_lr
     if key not in tuned:
         horizons = sorted({h for c, h in tuned if c == critic})
         raise Param("horizons", "list[int]", "", minimum=1).fail(
             [n], f"step_sizes='per_learner' has a tuned step size for {critic!r} at n in {horizons} only"
         )
     return tuned[key]
-
-
-# The reward model's Adam step size per domain: the appendix gives a step size but not its optimiser, and
-# under Adam its 0.1 (Cart Pole, Acrobot) keeps the error of a constant reward far above what a smaller
-# step reaches. Chosen by `paperlib check-reward-lr` (tuning.best_reward_lr: the lowest held-out reward
-# error on tuning seeds among the appendix's value and 1e-2, 1e-3, 1e-4), committed as
-# outputs/tuning/reward_lr_<env>.csv; tests/test_planning.py checks these are its best.
-REWARD_LR: dict[str, float] = {"CartPole-v1": 0.01, "Acrobot-v1": 0.01, "LunarLander-v3": 0.01}
-
-
-@dataclass(frozen=True)
-class TerminationHyperparams:
-    """The termination model's settings: ours, since the paper never mentions termination.
-
-    Batches are class-stratified (``batch_size`` terminal and ``batch_size`` other transitions).
-    """
-
-    hidden: int = 64
-    lr: float = 1e-3
-    batches_per_episode: int = 20
-    batch_size: int = 64
-
-
-# The termination model's step size and updates per episode, per domain: chosen by `paperlib
-# check-termination` (tuning.best_termination: the lowest held-out Brier score on tuning seeds among
-# tuning.TERMINATION_CHECK, the first of which these settings were before the check), committed as
-# outputs/tuning/termination_<env>.csv; tests/test_planning.py checks these are its best.
-TERMINATION: dict[str, TerminationHyperparams] = {
-    "CartPole-v1": TerminationHyperparams(lr=1e-2, batches_per_episode=100),
-    "Acrobot-v1": TerminationHyperparams(lr=1e-2, batches_per_episode=20),
-    "LunarLander-v3": TerminationHyperparams(lr=1e-3, batches_per_episode=20),
-}
 
 
 @dataclass(frozen=True)
@@ -159,9 +86,9 @@ class PlanningConfig:
     seed: int = 0
     first_run: int = 0  # runs first_run … first_run + runs − 1 (a block of a sweep), each with its own seed
     critic_lr: float | None = None  # None: as ``step_sizes`` says
-    step_sizes: str = "domain"  # domain: experiments.CRITIC_LR for every learner; per_learner: LEARNER_CRITIC_LR
-    reward_lr: float | None = None  # None: REWARD_LR of env_id
-    termination: TerminationHyperparams | None = None  # None: TERMINATION of env_id
+    step_sizes: str = "domain"  # domain: Domain.critic_lr for every learner; per_learner: learner_critic_lr
+    reward_lr: float | None = None  # None: Domain.reward_lr
+    termination: TerminationHyperparams | None = None  # None: Domain.termination
     hyperparams: ControlHyperparams | None = None  # None: the appendix column of env_id
     device: str = "cpu"  # where the population's tensors live (the environments run on the host)
     # The n = 1 control's variants on the run axis (CONTROL_VARIANTS; critic one_step, n = 1 only), slot j
@@ -195,7 +122,7 @@ class PlanningConfig:
 
     @property
     def hp(self) -> ControlHyperparams:
-        return self.hyperparams or APPENDIX[self.env_id]
+        return self.hyperparams or domain(self.env_id).hp
 
     def slot_horizons(self) -> torch.Tensor:
         """The horizon of every run slot, (len(real) · len(horizons) · runs,)."""
@@ -210,7 +137,7 @@ class PlanningConfig:
         if self.critic_lr is not None:
             return self.critic_lr
         if self.step_sizes == "domain":
-            return CRITIC_LR[self.env_id]
+            return domain(self.env_id).critic_lr
         return [learner_critic_lr(self.env_id, self.critic, n) for n in self.slot_horizons().tolist()]
 
     def slot_seeds(self) -> list[int]:
@@ -256,14 +183,14 @@ class PlanningExperiment(PopulationExperiment):
             }
             self.models = {"transition": build[kind]()}
         if kind is not None and cfg.critic not in TRUE_RT_CRITICS:
-            th = cfg.termination or TERMINATION[cfg.env_id]
+            th = cfg.termination or domain(cfg.env_id).termination
             self.models |= {
                 "reward": RewardModel(
                     self.streams,
                     d,
                     A,
                     hp.reward_hidden,
-                    cfg.reward_lr or REWARD_LR[cfg.env_id],
+                    cfg.reward_lr or domain(cfg.env_id).reward_lr,
                     hp.reward_batches_per_episode,
                     hp.reward_batch_size,
                 ),
@@ -417,9 +344,6 @@ def run_planning(
     )
 
 
-PER_HORIZON = ("multi_step", "unrolled", "multi_step_true_rt")  # critics whose model depends on n
-
-
 def populations(critics: Sequence[str], horizons: Sequence[int]) -> list[tuple[str, tuple[int, ...]]]:
     """The populations of a sweep as (critic, horizons): model_free once (no horizon); model_free_nstep
     and one_step each one population over all horizons (their networks do not depend on n); the
@@ -431,7 +355,7 @@ def populations(critics: Sequence[str], horizons: Sequence[int]) -> list[tuple[s
             continue
         if critic == "model_free":
             out.append((critic, (0,)))
-        elif critic in PER_HORIZON:
+        elif CRITIC_RECORDS[critic].per_horizon:
             out += [(critic, (n,)) for n in horizons]
         else:
             out.append((critic, tuple(horizons)))
@@ -460,7 +384,7 @@ def robustness_populations(
     run: the same seeds and the same step size give the same numbers."""
     out = []
     for critic, hs in populations(critics, horizons):
-        own = [n for n in hs if learner_critic_lr(env_id, critic, n) != CRITIC_LR[env_id]]
+        own = [n for n in hs if learner_critic_lr(env_id, critic, n) != domain(env_id).critic_lr]
         if own:
             out.append((critic, tuple(own)))
     return out
@@ -576,6 +500,22 @@ def _planning_blocks(p: PlanningParams, runs_per_task: int) -> list[Block]:
     return blocks
 
 
+_PLANNING_QUICK = dict(
+    seed=0,
+    env_id="CartPole-v1",
+    runs=10,
+    horizons=[1, 3, 10],
+    critics=list(CRITICS),
+    rollouts=1,
+    bootstrap="gamma_n",
+    device="cpu",
+    robustness=True,
+    control_runs=10,
+    first_run=0,
+    from_sweep=False,
+)
+
+
 class PlanningSpec(NotebookSpec):
     """NotebookSpec plus this notebook's cross-parameter checks (all before any work)."""
 
@@ -624,49 +564,15 @@ SPEC = PlanningSpec(
         *BLOCK_PARAMS,
     ),
     presets={
-        "smoke": dict(
-            seed=0,
-            env_id="CartPole-v1",
-            runs=2,
-            episodes=3,
-            horizons=[1, 3],
-            critics=list(CRITICS),
-            rollouts=1,
-            bootstrap="gamma_n",
-            device="cpu",
-            robustness=True,
-            control_runs=2,
-            first_run=0,
-            from_sweep=False,
-        ),
-        "quick": dict(
-            seed=0,
-            env_id="CartPole-v1",
-            runs=10,
-            horizons=[1, 3, 10],
-            critics=list(CRITICS),
-            rollouts=1,
-            bootstrap="gamma_n",
-            device="cpu",
-            robustness=True,
-            control_runs=10,
-            first_run=0,
-            from_sweep=False,
-        ),
-        "paper": dict(
-            seed=0,
-            env_id="CartPole-v1",
-            runs=50,
-            horizons=[1, 2, 3, 5, 7, 10],
-            critics=list(CRITICS),
-            rollouts=1,
-            bootstrap="gamma_n",
-            device="cpu",
-            robustness=False,
-            control_runs=0,
-            first_run=0,
-            from_sweep=False,
-        ),
+        "smoke": {**_PLANNING_QUICK, "runs": 2, "episodes": 3, "horizons": [1, 3], "control_runs": 2},
+        "quick": _PLANNING_QUICK,
+        "paper": {
+            **_PLANNING_QUICK,
+            "runs": 50,
+            "horizons": [1, 2, 3, 5, 7, 10],
+            "robustness": False,
+            "control_runs": 0,
+        },
     },
     domains=domain_presets(),
     blocks=_planning_blocks,

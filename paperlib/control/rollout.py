@@ -13,7 +13,7 @@ import torch
 
 from ..util.rng import RunStreams
 from .envs import Episodes, action_windows, time_sum
-from .models import MultiStepModel, OneStepModel
+from .models import Transition
 
 PolicyFn = Callable[[torch.Tensor], torch.Tensor]  # states (R, B, d) -> π(·|s) (R, B, A)
 
@@ -27,7 +27,7 @@ class HorizonErrors:
 
 
 @torch.no_grad()
-def prediction_errors(model: OneStepModel | MultiStepModel, ep: Episodes, horizon: int) -> HorizonErrors:
+def prediction_errors(model: Transition, ep: Episodes, horizon: int) -> HorizonErrors:
     """Error of ``model``'s h-step predictions along the executed actions, h = 1…horizon (Fig. 3).
 
     For each start state s_t the prediction for the executed a_t…a_{t+h−1} is compared with the
@@ -37,10 +37,7 @@ def prediction_errors(model: OneStepModel | MultiStepModel, ep: Episodes, horizo
     dev = ep.obs.device
     start = ep.obs[:, :T]  # (R, T, d)
     acts = action_windows(ep.actions, ep.lengths[:, None] - torch.arange(T, device=dev), horizon)  # (R, T, H)
-    if hasattr(model, "rollout"):  # a one-step model (learned, unrolled or linear) composed
-        pred = model.rollout(start, acts)  # (R, H, T, d), its own output fed back
-    else:
-        pred = model.predict(start, acts)  # (R, H, T, d), each T̂ʰ from s_t
+    pred = model.predict(start, acts)  # (R, H, T, d)
     h = torch.arange(1, horizon + 1, device=dev)
     t = torch.arange(T, device=dev)
     future = torch.clamp(t[None, :] + h[:, None], max=ep.obs.shape[1] - 1)  # (H, T)
@@ -56,7 +53,6 @@ def prediction_errors(model: OneStepModel | MultiStepModel, ep: Episodes, horizo
 # R̂(s, a, s', P(s' terminal)): (R, N) each; p is None in a rollout without a termination model
 RewardFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None], torch.Tensor]
 TerminalFn = Callable[[torch.Tensor], torch.Tensor]  # P̂(s' terminal): (R, N, d) -> (R, N)
-NextStateFn = Callable[[int, list, list], torch.Tensor]  # (i, [ŝ₀…ŝᵢ], [a₀…aᵢ]) -> ŝᵢ₊₁
 
 
 @dataclass
@@ -85,7 +81,7 @@ REAL_PARTS = ("s", "r", "done")  # the learned parts of a one-step model-based t
 
 @torch.no_grad()
 def policy_rollout(
-    next_state: NextStateFn,
+    model: Transition,
     policy: PolicyFn,
     state: torch.Tensor,
     action: torch.Tensor,
@@ -96,7 +92,7 @@ def policy_rollout(
     terminal: TerminalFn | None = None,
     real: RealStep | None = None,
 ) -> Rollout:
-    """ŝᵢ₊₁ = ``next_state(i, …)``, pᵢ₊₁ = P̂(ŝᵢ₊₁ terminal), r̂ᵢ = R̂(ŝᵢ, aᵢ, ŝᵢ₊₁, pᵢ₊₁), aᵢ₊₁ ~ π(·|ŝᵢ₊₁),
+    """ŝᵢ₊₁ = ``model.next_state(i, …)``, pᵢ₊₁ = P̂(ŝᵢ₊₁ terminal), r̂ᵢ = R̂(ŝᵢ, aᵢ, ŝᵢ₊₁, pᵢ₊₁), aᵢ₊₁ ~ π(·|ŝᵢ₊₁),
     for i = 0…n−1.
 
     Action aᵢ is drawn with the counters (*key, i), so every sampler given the same key draws
@@ -105,11 +101,13 @@ def policy_rollout(
     the buffer's where a run's slot asks for them (the learned ones are computed and discarded:
     a selection, so the real values pass through bit for bit).
     """
+    if model.horizon is not None and n > model.horizon:
+        raise ValueError(f"parameter 'n' = {n} is not allowed: expected at most the model's horizon {model.horizon}")
     states, actions = [state], [action]
     dev = action.device
     rewards, alive = [], [torch.ones(action.shape, device=dev)]
     for i in range(n):
-        nxt = next_state(i, states, actions)
+        nxt = model.next_state(i, states, actions)
         use = real.use[:, None] if real is not None and i == 0 else None
         if use is not None:
             nxt = torch.where(use[..., 0, None], real.next_state, nxt)
@@ -129,52 +127,4 @@ def policy_rollout(
         torch.stack(actions, 1),
         torch.stack(rewards, 1) if rewards else torch.zeros(R, n, N, device=dev),
         torch.stack(alive, 1) if terminal is not None else torch.ones(R, n + 1, N, device=dev),
-    )
-
-
-def sample_one_step(
-    model: OneStepModel,
-    policy: PolicyFn,
-    state: torch.Tensor,
-    action: torch.Tensor,
-    n: int,
-    streams: RunStreams,
-    key: tuple,
-    reward: RewardFn | None = None,
-    terminal: TerminalFn | None = None,
-    real: RealStep | None = None,
-) -> Rollout:
-    """ŝᵢ₊₁ = T̂¹(ŝᵢ, aᵢ), aᵢ₊₁ ~ π(·|ŝᵢ₊₁) (Section 3.1): each prediction is fed back as the next input."""
-    return policy_rollout(
-        lambda i, s, a: model.predict(s[i], a[i]), policy, state, action, n, streams, key, reward, terminal, real
-    )
-
-
-def sample_multi_step(
-    model: MultiStepModel,
-    policy: PolicyFn,
-    state: torch.Tensor,
-    action: torch.Tensor,
-    n: int,
-    streams: RunStreams,
-    key: tuple,
-    reward: RewardFn | None = None,
-    terminal: TerminalFn | None = None,
-    real: RealStep | None = None,
-) -> Rollout:
-    """ŝᵢ₊₁ = T̂ⁱ⁺¹(s₀, a₀…aᵢ), aᵢ₊₁ ~ π(·|ŝᵢ₊₁) (Section 3.2, Algorithm 1): never feeds a prediction back
-    as input, and step i evaluates the one network T̂ⁱ⁺¹ it needs."""
-    if n > model.horizon:
-        raise ValueError(f"parameter 'n' = {n} is not allowed: expected at most the model's horizon {model.horizon}")
-    return policy_rollout(
-        lambda i, s, a: model.predict_head(i + 1, s[0], torch.stack(a, -1)),
-        policy,
-        state,
-        action,
-        n,
-        streams,
-        key,
-        reward,
-        terminal,
-        real,
     )

@@ -11,7 +11,7 @@ import pandas as pd
 import tqdm
 
 from ..config import APPENDIX, NotebookParams, NotebookSpec, Param, ParameterError
-from ..evidence.claims import EXACT_TOL
+from ..evidence.claims.theory import EXACT_TOL
 from .planning import BOOTSTRAPS, bootstrap_exponent  # Algorithm 1's exponent, as 02_planning uses it
 
 APPROXIMATIONS: tuple[str, ...] = ("exact", "mean", "mode")

@@ -6,10 +6,10 @@ Two protocols, both fixed before their data (``PROTOCOLS``):
   over the appendix's list, at the paper preset's episode budget, 20 runs per value. The paper
   "performed a fixed number of updates to the critic network, and just varied the type of updates":
   every critic of ``02_planning`` at every horizon, and the learner of ``01_accuracy``, use it
-  (``experiments.CRITIC_LR``).
+  (``domains.Domain.critic_lr``).
 * ``learner`` (robustness, quick preset only): each (critic, n) its own best, at the quick preset's
   budget, 10 runs per value, n = 1, 3, 10; the multi-step critic at n = 1 takes the one-step critic's
-  value, because there the two are the same estimator (``planning_experiment.LEARNER_CRITIC_LR``).
+  value, because there the two are the same estimator (``domains.Domain.learner_critic_lr``).
 
 Every step size of one sweep runs on the same tuning seeds (common random numbers), so two values
 are compared on the same environments and initial networks. No reported run uses a tuning seed.
@@ -19,16 +19,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import numpy as np
 import pandas as pd
 
-from ..config import APPENDIX, Param, repo_root
+from ..config import Param, repo_root
+from ..domains import TerminationHyperparams, domain
 from ..util.rng import run_seeds
-from .experiments import CRITIC_LR, DOMAIN_EPISODES, TUNING_SEED
+from .experiments import TUNING_SEED
 from .planning import CRITICS
-from .planning_experiment import LEARNER_CRITIC_LR, PlanningConfig, TerminationHyperparams, populations, run_planning
+from .planning_experiment import PlanningConfig, populations, run_planning
 
 
 @dataclass(frozen=True)
@@ -36,16 +37,19 @@ class Protocol:
     """How a step size is chosen: the best mean return AUC over the appendix's list on tuning seeds."""
 
     name: str
-    episodes: Mapping[str, int]  # per domain
+    preset: str  # whose episodes per domain (Domain.episodes) it runs
     runs_per_lr: int
     horizons: tuple[int, ...]  # the horizons n tuned for the n-step and model-based critics
     critics: tuple[str, ...]
     summary: str
 
+    def episodes(self, env_id: str) -> int:
+        return domain(env_id).episodes[self.preset]
+
 
 DOMAIN = Protocol(
     "domain",
-    DOMAIN_EPISODES["paper"],
+    "paper",
     20,
     (),
     ("model_free",),
@@ -53,7 +57,7 @@ DOMAIN = Protocol(
 )
 LEARNER = Protocol(
     "learner",
-    DOMAIN_EPISODES["quick"],
+    "quick",
     10,
     (1, 3, 10),
     CRITICS,
@@ -94,8 +98,8 @@ def tune_critic_lr(
     mean over the last quarter of the episodes. Every (horizon, step size) has the same run seeds.
     """
     p = check_protocol(protocol, critic)
-    lrs = APPENDIX[env_id].critic_lrs
-    episodes = episodes or p.episodes[env_id]
+    lrs = domain(env_id).hp.critic_lrs
+    episodes = episodes or p.episodes(env_id)
     R = runs_per_lr or p.runs_per_lr
     hs = tuple(horizons) if horizons is not None else tuned_horizons(p, critic)
     per_run = [lr for lr in lrs for _ in range(R)]
@@ -148,10 +152,12 @@ def step_size_table(env_id: str) -> pd.DataFrame:
     """The critic step sizes ``02_planning`` uses on ``env_id`` under each protocol, each beside the best of
     the committed sweep it comes from, with that best's AUC (no such columns where none is committed)."""
     evidence = tuning_evidence(env_id)
-    rows = [{"protocol": "domain", "critic": "every critic", "horizon": "every n", "critic_lr": CRITIC_LR[env_id]}]
+    rows = [
+        {"protocol": "domain", "critic": "every critic", "horizon": "every n", "critic_lr": domain(env_id).critic_lr}
+    ]
     rows += [
         {"protocol": "learner", "critic": c, "horizon": n, "critic_lr": lr}
-        for (c, n), lr in LEARNER_CRITIC_LR[env_id].items()
+        for (c, n), lr in domain(env_id).learner_critic_lr.items()
     ]
     for row in rows:
         # The sweep behind the row: TD(0)'s for the domain; the multi-step critic at n = 1 has the one-step one's.
@@ -181,7 +187,7 @@ def _check_run(env_id: str, runs: int, episodes: int, progress: bool, **config) 
 
 def reward_check_lrs(env_id: str) -> tuple[float, ...]:
     """The reward step sizes the check compares on ``env_id``: the appendix's, and 10⁻², 10⁻³, 10⁻⁴."""
-    return tuple(sorted({APPENDIX[env_id].reward_lr, 1e-2, 1e-3, 1e-4}, reverse=True))
+    return tuple(sorted({domain(env_id).hp.reward_lr, 1e-2, 1e-3, 1e-4}, reverse=True))
 
 
 def reward_lr_check(
@@ -196,7 +202,7 @@ def reward_lr_check(
     ``reward_check_lrs``), one-step planning at n = 1, tuning seeds, every value on the same seeds.
     ``best_reward_lr`` reads the result; ``reward_var`` is what predicting each episode's mean reward
     would score."""
-    episodes = episodes or DOMAIN_EPISODES["quick"][env_id] // 2
+    episodes = episodes or domain(env_id).episodes["quick"] // 2
     rows = []
     for lr in lrs or reward_check_lrs(env_id):
         d, late = _check_run(env_id, runs, episodes, progress, reward_lr=lr)
@@ -204,7 +210,7 @@ def reward_lr_check(
             {
                 "env_id": env_id,
                 "reward_lr": lr,
-                "appendix": lr == APPENDIX[env_id].reward_lr,
+                "appendix": lr == domain(env_id).hp.reward_lr,
                 "reward_heads_mse_second_half": late["reward_heads_mse"].mean(),
                 "reward_mse_second_half": late["reward_mse"].mean(),
                 "reward_var_second_half": late["reward_var"].mean(),
@@ -242,7 +248,7 @@ def termination_check(
     its held-out Brier score (on each episode before it trains on it) beside the episode's terminal rate
     (a constant prediction of that rate scores about the rate), one-step planning at n = 1, tuning seeds,
     every setting on the same seeds. ``best_termination`` reads the result."""
-    episodes = episodes or DOMAIN_EPISODES["quick"][env_id] // 2
+    episodes = episodes or domain(env_id).episodes["quick"] // 2
     rows = []
     for lr, batches in settings:
         termination = replace(TerminationHyperparams(), lr=lr, batches_per_episode=batches)
@@ -289,12 +295,11 @@ def paper_scale_control(env_id: str) -> pd.DataFrame | None:
 
 def model_settings(env_id: str) -> pd.DataFrame:
     """The reward and termination models' settings on ``env_id`` beside the appendix's, where it gives one."""
-    from .planning_experiment import REWARD_LR, TERMINATION
-
-    hp, th = APPENDIX[env_id], TERMINATION[env_id]
+    d = domain(env_id)
+    hp, th = d.hp, d.termination
     rows = [
         ("reward model: optimiser", "not given", "Adam"),
-        ("reward model: step size", hp.reward_lr, REWARD_LR[env_id]),
+        ("reward model: step size", hp.reward_lr, d.reward_lr),
         (
             "reward model: hidden units, batches per episode x size",
             f"{hp.reward_hidden}, {hp.reward_batches_per_episode} x {hp.reward_batch_size}",

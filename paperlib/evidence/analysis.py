@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .claims import SCOPES, long_horizons
+from .claims.accuracy import SCOPES, long_horizons
 from .stats import (
     CURVE_RESAMPLES,
     LEVEL,

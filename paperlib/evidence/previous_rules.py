@@ -10,20 +10,12 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
-from .claims import (
-    ACCURACY,
-    BREAKOUT_ENV,
-    EARLY,
-    LEVEL,
-    SCOPES,
-    Tables,
-    decide,
-    long_horizons,
-    planning_learners,
-    planning_scope,
-    seed_of,
-)
-from .claims import wide as claims_wide
+from .claims.accuracy import ACCURACY, SCOPES, long_horizons
+from .claims.breakout import BREAKOUT_ENV, EARLY
+from .claims.planning import planning_learners, planning_scope
+from .stats import LEVEL, seed_of
+from .verdicts import Tables, decide
+from .verdicts import wide as claims_wide
 
 COLUMNS = ["claim_id", "env_id", "rule", "verdict", "why"]
 

@@ -7,7 +7,7 @@ from typing import Mapping
 
 import pandas as pd
 
-from ..config import CONTROL_ENV_IDS
+from ..domains import CONTROL_ENV_IDS, label
 from ..util.results import atomic_write
 from . import report
 
@@ -64,7 +64,7 @@ def section_markdown(done: pd.DataFrame) -> str:
     if (done["summaries"] == "written").all() and "tasks" not in done:
         return f"{SECTION}\n\nEvery notebook's summaries are written, for every domain."
     partial = "".join(
-        f" **{notebook}** has no results yet for {', '.join(report._DOMAIN.get(d, d) for d in absent)}: its "
+        f" **{notebook}** has no results yet for {', '.join(label(d) for d in absent)}: its "
         "headline and claims speak only of the others."
         for notebook, absent in missing_domains(done).items()
     )
@@ -96,7 +96,7 @@ def paper_scale_markdown(table: pd.DataFrame, done: pd.DataFrame) -> str:
         if (rows["summaries"] == "written").all():
             lines.append(f"- **{notebook}** (paper preset): {text[notebook]}")
             continue
-        written = [report._DOMAIN.get(d, d) for d in rows.loc[rows["summaries"] == "written", "domain"]]
+        written = [label(d) for d in rows.loc[rows["summaries"] == "written", "domain"]]
         progress = (
             f"{rows['tasks done'].sum():.0f} of {rows['tasks'].sum():.0f} tasks done, "
             f"{rows['core-hours'].sum():.1f} core-hours so far"

@@ -8,6 +8,7 @@ from typing import Mapping
 import pandas as pd
 
 from ..config import PRESETS, NotebookSpec
+from ..domains import label
 from ..util.provenance import package_versions
 from ..util.results import atomic_write, read_meta, save_csv
 from . import claims, previous_rules
@@ -99,6 +100,32 @@ def _refuse_duplicates(table: pd.DataFrame, keys: list[str] | None, what: str) -
         )
 
 
+def format_claims(table: pd.DataFrame, numbers: bool = True) -> str:
+    """One line per claim row. ``numbers=False`` leaves out the estimates: stable text for nbval."""
+    lines = []
+    for r in table.itertuples():
+        where = f"[{r.env_id}] " if r.env_id else ""
+        scope = f" ({r.scope})" if r.rule == "bootstrap" else ""
+        line = f"{r.verdict.upper():<13} {where}{r.description}{scope}"
+        if numbers and r.verdict not in ("not testable", "missing"):
+            if r.rule == "exact":
+                line += f": {r.statistic} = {r.estimate:.3g} ({r.direction} {r.threshold:g})"
+            else:
+                line += (
+                    f": {r.statistic} = {r.estimate:.3g}, {r.level:.1%} CI [{r.low:.3g}, {r.high:.3g}] over "
+                    f"{r.runs} {r.unit}s"
+                )
+        elif numbers:
+            line += f": {r.runs} {r.unit}s{'; ' + r.detail if r.detail else ''}"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def check(notebook: str, numbers: bool = False, **tables: pd.DataFrame) -> str:
+    """The formatted verdicts of the claims of ``notebook`` that read only the given tables."""
+    return format_claims(claims.evaluate(notebook, tables, available_only=True), numbers=numbers)
+
+
 def claims_table(summaries: Mapping[str, Mapping[str, pd.DataFrame]]) -> pd.DataFrame:
     """Every claim of the paper, one row per (claim, domain), from the notebooks' summaries."""
     return pd.concat([claims.evaluate(nb, summaries.get(nb, {})) for nb in claims.NOTEBOOKS], ignore_index=True)
@@ -153,7 +180,6 @@ HEADLINE_CLAIMS: dict[str, tuple[str, ...]] = {
         "beyond.oracle_beats_td0",
     ),
 }
-_DOMAIN = {"CartPole-v1": "Cart Pole", "Acrobot-v1": "Acrobot", "LunarLander-v3": "Lunar Lander"}
 
 
 def headlines(table: pd.DataFrame) -> dict[str, str]:
@@ -175,7 +201,7 @@ def headlines(table: pd.DataFrame) -> dict[str, str]:
                 continue
             by: dict[str, list[str]] = {}
             for r in rows.itertuples():
-                by.setdefault(r.verdict, []).append(_DOMAIN.get(r.env_id, ""))
+                by.setdefault(r.verdict, []).append(label(r.env_id) if r.env_id else "")
             where = "; ".join(f"{v} on {', '.join(ds)}" if all(ds) else v for v, ds in by.items())
             text = rows.iloc[0]["description"]
             parts.append(f"{text[0].upper()}{text[1:]} — {where}")
@@ -301,7 +327,7 @@ def markdown(
         f"# Reproduction report, preset `{preset}`",
         "Asadi, Cater, Misra & Littman (2018), *Towards a Simple Approach to Multi-step Model-based RL*. "
         "Written by `notebooks/04_report.ipynb` from the summaries the other notebooks wrote; "
-        "every claim's statistic and rule are in `paperlib/evidence/claims.py`.",
+        "every claim's statistic and rule are in `paperlib/evidence/claims/`.",
         "## Headlines",
         headline_markdown(pd.concat([table, beyond]), preset),
         "Verdicts: " + ", ".join(f"{v} {counts.get(v, 0)}" for v in claims.VERDICTS) + ". " + RULE_TEXT,

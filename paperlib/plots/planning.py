@@ -6,30 +6,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from ..critics import CRITIC_RECORDS
 from ..evidence.analysis import curve, planning_auc_summary
 from . import PALETTE, integer_ticks, label_panels, style
 
-CRITIC_COLOURS = {
-    "model_free": "#000000",
-    "model_free_nstep": "#009e73",
-    "one_step": "#d55e00",
-    "multi_step": "#0072b2",
-    # beyond the paper (05_beyond)
-    "unrolled": "#cc79a7",
-    "one_step_true_rt": "#e69f00",
-    "multi_step_true_rt": "#56b4e9",
-    "oracle": "#7f7f7f",
-}
-CRITIC_LABELS = {
-    "model_free": "model-free TD(0)",
-    "model_free_nstep": "model-free n-step",
-    "one_step": "one-step model",
-    "multi_step": "multi-step model",
-    "unrolled": "unrolled one-step model",
-    "one_step_true_rt": "one-step model, true r and done",
-    "multi_step_true_rt": "multi-step model, true r and done",
-    "oracle": "oracle (the simulator)",
-}
+CRITIC_COLOURS = {c.name: c.colour for c in CRITIC_RECORDS.values()}  # views of critics.CRITIC_RECORDS
+CRITIC_LABELS = {c.name: c.label for c in CRITIC_RECORDS.values()}
 
 
 def _mean_curve(df: pd.DataFrame, column: str, smooth: int) -> pd.Series:

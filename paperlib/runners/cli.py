@@ -12,7 +12,6 @@ from typing import Sequence
 
 from .. import __version__
 from ..config import (
-    CONTROL_ENV_IDS,
     DEVICES,
     PRESETS,
     ParameterError,
@@ -23,6 +22,7 @@ from ..config import (
 )
 from ..control.planning import CRITICS
 from ..control.tuning import PROTOCOLS, REWARD_CHECK_RUNS
+from ..domains import CONTROL_ENV_IDS
 from . import sweep
 from .execution import NotebookFailed, notebook_specs, one_thread, preset_jobs, run_notebook, spec_module, specs_by_name
 from .publish import build_site, collect
@@ -243,7 +243,7 @@ def cmd_tune_critic(args: argparse.Namespace) -> int:
     episodes, runs = int(table["episodes"].iloc[0]), int(table["runs"].iloc[0])
     horizons = tuple(sorted(set(table["horizon"])))
     default = (
-        episodes == protocol.episodes[args.env_id]
+        episodes == protocol.episodes(args.env_id)
         and runs == protocol.runs_per_lr
         and horizons == tuned_horizons(protocol, args.critic)
     )
@@ -256,15 +256,15 @@ def cmd_tune_critic(args: argparse.Namespace) -> int:
 
 
 def cmd_check_reward_lr(args: argparse.Namespace) -> int:
-    from ..control.experiments import DOMAIN_EPISODES
     from ..control.tuning import reward_lr_check, reward_lr_path
+    from ..domains import domain
     from ..util.results import save_csv
 
     table = reward_lr_check(args.env_id, args.lrs, args.episodes, args.runs)
     print(table.to_string(index=False))
     episodes = int(table["episodes"].iloc[0])
     default = (
-        args.lrs is None and args.runs == REWARD_CHECK_RUNS and episodes == DOMAIN_EPISODES["quick"][args.env_id] // 2
+        args.lrs is None and args.runs == REWARD_CHECK_RUNS and episodes == domain(args.env_id).episodes["quick"] // 2
     )
     name = f"reward_lr_{args.env_id}_{episodes}ep_{args.runs}x.csv"
     path = _tuning_output(args, reward_lr_path(args.env_id) if default else None, name)

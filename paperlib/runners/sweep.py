@@ -34,36 +34,25 @@ from typing import Any, Iterator, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from ..config import CONTROL_ENV_IDS, Block, NotebookSpec, Param, repo_root
+from ..config import Block, NotebookSpec, Param, repo_root
+from ..domains import CONTROL_ENV_IDS, DOMAINS
 from ..util import provenance
 from ..util.results import meta_path, read_meta, save_csv, write_json
 from .execution import one_thread, preset_jobs, run_notebook, specs_by_name
 
 KINDS = ("block", "merge", "whole")
 DEFAULT_RUNS_PER_TASK = 10
-# Runs per block where the notebook's own measurement chose another (benchmarks/sweep.py --paper-costs 4
-# --runs 10 25 50, docs/sweep.md): a planning population's cost per run falls by a fifth from 10 runs
-# to 25 (the one-step model, Cart Pole) and little more at 50, while an accuracy population's does not
-# fall at all; 25, not 50, halves the longest tasks (a task stopped before its end is run again whole).
-#
-# Keys are (notebook,), (notebook, job) or (notebook, job, learner): the most specific one wins. Lunar
-# Lander's jobs run 1000 episodes (the others 300), so its blocks are cut smaller, lest one outlast a
-# sitting (a task stopped before its end is lost): its multi-step n = 10 population was estimated at
-# 2.4 h at 25 runs and 01's block at 1.9 h at 10 (`--dry-run`, 2026-12-17), and the Cart Pole blocks
-# took up to 1.4x their estimates. Its one-step critic takes the same size: on Cart Pole that
-# population (six horizons of 25 runs) took 2,899-2,934 s, 1.15x the multi-step n = 10 population
-# (2,531-2,544 s), not the 3.1x of the estimate's work model.
-RUNS_PER_TASK: dict[tuple[str, ...], int] = {
-    ("02_planning",): 25,
-    ("02_planning", "LunarLander-v3"): 5,
-    ("01_accuracy", "LunarLander-v3"): 5,
-}
+# Runs per block where a notebook's cost per run chose another (`benchmarks/sweep.py --paper-costs`): a
+# planning population's cost per run falls with its size and an accuracy population's does not, and
+# larger blocks make longer tasks (a task stopped before its end is run again whole). Keys are
+# (notebook,) or (notebook, job, learner); a domain's own sizes are ``Domain.runs_per_task``.
+RUNS_PER_TASK: dict[tuple[str, ...], int] = {("02_planning",): 25}
 DEFAULT_RETRIES = 2
 CONNECT_TIMEOUT_S = 5
 # What connect() adds to the environment of the workers it starts (see there): glibc's mmap threshold.
 WORKER_ENV = {"MALLOC_MMAP_THRESHOLD_": str(32 * 2**20)}
-# Measured on the 2-core machine: a smoke-size notebook run takes 8-10 s, most of it the kernel's start
-# and imports; every task pays it. A merge task's notebook reads tables instead of running: ~20 s.
+# A notebook run's fixed cost, the kernel's start and imports, which every task pays (a smoke-size run is
+# mostly that); a merge task's notebook reads tables instead of running.
 TASK_OVERHEAD_S = 8.0
 MERGE_SECONDS = 20.0
 POLL_S = 2.0  # how often the sweep looks for finished tasks: a task takes seconds to hours
@@ -140,13 +129,15 @@ def build_tasks(
 
 
 def runs_per_task_of(notebook: str, job: str, population: str) -> int:
-    """Runs in one block of ``population`` (a block's label without its runs): ``RUNS_PER_TASK``'s most
-    specific entry for it, else ``DEFAULT_RUNS_PER_TASK``."""
+    """Runs in one block of ``population`` (a block's label without its runs): the most specific of
+    ``RUNS_PER_TASK`` for its learner, its domain's ``Domain.runs_per_task``, ``RUNS_PER_TASK`` for its
+    notebook, else ``DEFAULT_RUNS_PER_TASK``."""
     learner = population.split("-")[0]  # 02's critic, 01's target
-    for key in ((notebook, job, learner), (notebook, job), (notebook,)):
-        if key in RUNS_PER_TASK:
-            return RUNS_PER_TASK[key]
-    return DEFAULT_RUNS_PER_TASK
+    if (notebook, job, learner) in RUNS_PER_TASK:
+        return RUNS_PER_TASK[(notebook, job, learner)]
+    if job in DOMAINS and notebook in DOMAINS[job].runs_per_task:
+        return DOMAINS[job].runs_per_task[notebook]
+    return RUNS_PER_TASK.get((notebook,), DEFAULT_RUNS_PER_TASK)
 
 
 def _job_tasks(spec: NotebookSpec, preset: str, subdir: str, job: dict, runs_per_task: int | None) -> list[Task]:
@@ -586,12 +577,11 @@ def connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
     if scheduler is None:
         import dask
 
-        # Each worker process took 6% of a core beside its notebook's kernel on the 2-core machine (ps,
-        # 2026-12-17); its statistical profiler, sampling every 10 ms, serves nothing a sweep reads.
-        # Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536, and setting it freezes glibc's
-        # mmap threshold at 128 KiB: every larger tensor was mapped and unmapped, and 01_accuracy's
-        # paper blocks spent 45% of their time in page faults (a Lunar Lander block 2.4x slower,
-        # docs/sweep.md). Pinned at glibc's 32 MiB ceiling, such tensors reuse the heap; no number changes.
+        # A worker's statistical profiler costs a share of a core beside its notebook's kernel and serves
+        # nothing a sweep reads. Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536, and setting
+        # it freezes glibc's mmap threshold at 128 KiB: every larger tensor is mapped and unmapped, and
+        # the page faults slow a block severalfold (docs/sweep.md). Pinned at glibc's 32 MiB ceiling,
+        # such tensors reuse the heap; no number changes.
         env = {f"distributed.nanny.pre-spawn-environ.{name}": value for name, value in WORKER_ENV.items()}
         dask.config.set({"distributed.worker.profile.enabled": False, **env})
         cluster = LocalCluster(
