@@ -30,7 +30,7 @@ lint: $(STAMP)
 # fixtures in tests/conftest.py) and nbval over 00_theory, the notebook whose stored outputs are checked.
 test: lint
 	PAPERLIB_PRESET=smoke MPLBACKEND=Agg $(BIN)/python -m pytest tests notebooks/00_theory.ipynb \
-		--nbval-lax --nbval-current-env -p no:randomly -q
+		--nbval-lax --nbval-current-env -p no:randomly -q --durations=15
 
 # Outside `make test` (minutes): the committed paper-preset blocks merged again in a scratch folder; every
 # table committed under outputs/paper/01_accuracy and 02_planning must come out byte for byte (the jobs

@@ -77,7 +77,10 @@ def test_notebook_writes_accuracy_csv(accuracy_run):
     assert (df["mse"] >= 0).all() and df["mse"].notna().all()
     assert (out / "accuracy.csv.meta.json").exists() and (out / "accuracy.png").exists()
     claims = pd.read_csv(out / "claims.csv")
-    assert set(claims["env_id"]) == {smoke["env_id"]} and set(claims["verdict"]) == {"not testable"}  # 2 runs
+    # 3 runs: every claim of the domain computes a verdict from the notebook's own tables
+    assert set(claims["env_id"]) == {smoke["env_id"]} and len(claims) == 2  # the long-horizon claim, two scopes
+    assert set(claims["verdict"]) <= {"holds", "undecided", "contradicted"}, claims[["claim_id", "verdict", "detail"]]
+    assert (claims["runs"] == smoke["runs"]).all() and claims["low"].notna().all()
     auc_runs = pd.read_csv(out / "auc_runs.csv")
     assert set(auc_runs["scope"]) == {"all episodes", "second half"}
     assert len(auc_runs) == 2 * df[["model", "horizon", "run"]].drop_duplicates().shape[0]

@@ -3,6 +3,7 @@
 from dataclasses import replace
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -214,14 +215,18 @@ def test_the_oracle_steps_as_the_simulator_does(env_id):
 
 
 @pytest.mark.parametrize("critic", ["unrolled", "one_step_true_rt", "multi_step_true_rt", "oracle"])
-def test_the_critics_beyond_the_paper_learn(critic):
+def test_the_critics_beyond_the_paper_are_deterministic_and_finite(critic):
+    """The same seed gives the same returns and diagnostics, bit for bit, and every value is finite."""
     from paperlib.control.planning_experiment import PlanningConfig, run_planning
 
-    result = run_planning(PlanningConfig(critic=critic, horizons=(1, 3), runs=2, episodes=3), progress=False)
-    assert set(result.returns["critic"]) == {critic} and len(result.returns) == 2 * 2 * 3
-    assert np.isfinite(result.diagnostics["value_mean"]).all()
+    cfg = PlanningConfig(critic=critic, horizons=(1, 3), runs=2, episodes=3)
+    first, second = (run_planning(cfg, progress=False) for _ in range(2))
+    pd.testing.assert_frame_equal(first.returns, second.returns)
+    pd.testing.assert_frame_equal(first.diagnostics, second.diagnostics)
+    assert set(first.returns["critic"]) == {critic} and len(first.returns) == 2 * 2 * 3
+    assert np.isfinite(first.diagnostics["value_mean"]).all()
     if critic != "oracle":
-        assert np.isfinite(result.diagnostics["transition_mse"]).all()
+        assert np.isfinite(first.diagnostics["transition_mse"]).all()
 
 
 def test_the_oracle_needs_a_simulator_paperlib_has():

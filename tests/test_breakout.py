@@ -46,15 +46,30 @@ def smoke_params(tmp_path, **over):
 
 
 # ---------------------------------------------------------------------------------- models
-def test_smoke_model_shapes(tmp_path):
+def test_the_multi_step_head_l_reads_only_the_first_l_actions_and_the_rollout_feeds_back(tmp_path):
+    """Tˡ(s, a₀…a_{l−1}): changing a_j leaves the predictions of heads l <= j unchanged and changes the
+    later ones; the one-step rollout's second frame is the model applied to the stack with its own
+    first prediction pushed on."""
     p = smoke_params(tmp_path)
     shape = (1, 32, 32)
+    torch.manual_seed(0)
     one, multi = (M.FrameNet(V.model_config(k, p, shape)) for k in V.MODELS)
     frames = torch.randint(0, 256, (3, p.history, *shape), dtype=torch.uint8)
     actions = torch.randint(0, B.N_ACTIONS, (3, p.max_horizon))
-    assert M.predict_multi(multi, frames, actions).shape == (3, p.max_horizon, *shape)
-    assert M.rollout(one, frames, actions).shape == (3, p.max_horizon, *shape)
-    assert len(multi.gate.action) == p.max_horizon and len(one.gate.action) == 1
+    j = p.max_horizon // 2
+    changed = actions.clone()
+    changed[:, j] = (changed[:, j] + 1) % B.N_ACTIONS
+    with torch.no_grad():
+        a, b = M.predict_multi(multi, frames, actions), M.predict_multi(multi, frames, changed)
+    assert a.shape == (3, p.max_horizon, *shape)
+    assert torch.equal(a[:, :j], b[:, :j]) and not torch.equal(a[:, j:], b[:, j:])
+    out = M.rollout(one, frames, actions)
+    assert out.shape == (3, p.max_horizon, *shape)
+    with torch.no_grad():
+        x = one.normalise(frames)
+        x = torch.cat([x[:, 1:], (out[:, 0] - one.mean).unsqueeze(1)], 1)
+        second = one.to_pixels(one(x, actions[:, 1:2])[:, 0])
+    torch.testing.assert_close(out[:, 1], second)
     with pytest.raises(ValueError):
         one(one.normalise(frames), actions)  # the one-step model has a single action layer
 

@@ -112,7 +112,7 @@ def test_block_split_merge_equals_one_process(notebook, smoke_sweep, accuracy_ru
     assert (merged / f"{notebook}.ipynb").exists()  # the notebook ran on the merged tables
     blocks = [t for t in tasks if t.notebook == notebook and t.kind == "block"]
     # 05: two settings, and TD(0), n-step, one-step, one-step-true-r-and-done, oracle, three critics at two horizons
-    assert len(blocks) == {"01_accuracy": 4, "02_planning": 5, "05_beyond": 2 + 5 + 3 * 2}[notebook]
+    assert len(blocks) == {"01_accuracy": 6, "02_planning": 5, "05_beyond": 2 + 5 + 3 * 2}[notebook]
     for t in blocks:  # each block in its own folder, packed: its raw tables compressed, their parameters
         packed = {f"{w}{suffix}" for w in t.tables for suffix in (sweep.PACKED, ".meta.json")}
         assert {p.name for p in task_dir(base, t.name).iterdir()} == packed | {"task.json"}

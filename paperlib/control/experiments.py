@@ -413,7 +413,7 @@ SPEC = NotebookSpec(
         *BLOCK_PARAMS,
     ),
     presets={
-        "smoke": {**_ACCURACY_QUICK, "runs": 2, "episodes": 4, "max_horizon": 5, "adam_check_episodes": 2},
+        "smoke": {**_ACCURACY_QUICK, "runs": 3, "episodes": 4, "max_horizon": 5, "adam_check_episodes": 2},
         "quick": _ACCURACY_QUICK,
         "paper": {**_ACCURACY_QUICK, "runs": 50, "max_horizon": 30},
     },
