@@ -61,14 +61,19 @@ def test_cli_version_counts_and_domains_are_checked(capsys):
 
 
 def test_cli_reproduce_keeps_to_the_domains_asked_for(monkeypatch):
-    from paperlib.runners import cli
+    from paperlib.runners import sweep
 
     ran = []
-    monkeypatch.setattr(cli, "_run_jobs", lambda jobs, *a: ran.extend((j[0].name, j[2]) for j in jobs))
+
+    def reproduce(tasks, *args, **kwargs):
+        ran.extend((t.notebook, t.job, t.kind) for t in tasks)
+        return sweep.SweepResult([t.name for t in tasks], {}, {}, 0.0)
+
+    monkeypatch.setattr(sweep, "reproduce", reproduce)
     assert (
         main(["reproduce", "--preset", "smoke", "--only", "00_theory", "02_planning", "--env-ids", "Acrobot-v1"]) == 0
     )
-    assert ran == [("00_theory", ""), ("02_planning", "Acrobot-v1")]
+    assert ran == [("00_theory", "", "whole"), ("02_planning", "Acrobot-v1", "whole")]
 
 
 def test_a_failed_notebook_is_reported_as_its_cell_and_error(tmp_path, capsys):
@@ -92,7 +97,7 @@ def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(smoke_reproduc
     assert (out / "00_theory.ipynb").exists()
     assert not list(out.glob(".*running*")) and list(out.glob("*.png")) and list(out.glob("*.csv"))
     times = pd.read_csv(base / "timings.csv")
-    assert times.set_index("notebook")["workers"].to_dict() == {"00_theory": 2, "03_breakout": 2, "04_report": 1}
+    assert times.set_index("notebook")["workers"].to_dict() == {"00_theory": 2, "03_breakout": 2, "04_report": 2}
     claims = pd.read_csv(base / "claims.csv")
     assert claims.loc[claims.notebook == "00_theory", "holds"].all()
     assert set(claims.loc[claims.notebook.isin(["01_accuracy", "02_planning"]), "verdict"]) == {"missing"}

@@ -279,26 +279,6 @@ def test_a_block_is_estimated_from_the_finished_blocks_of_its_population(tmp_pat
     assert est[other.name] != 100.0  # another population: not informed by it
 
 
-def test_the_estimates_are_calibrated_by_domain_and_population_from_the_finished_blocks():
-    import math
-
-    tasks = build_tasks("paper", ["02_planning"], ["CartPole-v1", "Acrobot-v1", "LunarLander-v3"])
-    blocks = [t for t in tasks if t.kind == "block" and t.parameters["first_run"] == 0]
-    label = sweep._unruns
-    domain = {"CartPole-v1": 1.4, "Acrobot-v1": 0.5, "LunarLander-v3": 3.0}  # truth: ratio = domain × population
-    population = {label(t.label): 0.3 + 0.2 * i for i, t in enumerate(b for b in blocks if b.job == "CartPole-v1")}
-    truth = {t.name: domain[t.job] * population[label(t.label)] for t in blocks}
-    one_step = [t for t in blocks if t.parameters["critics"] == ["one_step"]]
-    seen = [t for t in blocks if t.job == "CartPole-v1" or (t.job == "Acrobot-v1" and t not in one_step)]
-    ratio = sweep._calibration([(t, truth[t.name]) for t in seen])
-    acrobot_one_step = next(t for t in one_step if t.job == "Acrobot-v1")
-    assert math.isclose(ratio(acrobot_one_step), truth[acrobot_one_step.name], rel_tol=0.02)  # carried over
-    lunar = [t for t in blocks if t.job == "LunarLander-v3"]  # a domain with nothing finished: μ + population
-    first, last = lunar[0], lunar[-1]
-    assert math.isclose(ratio(first) / ratio(last), truth[first.name] / truth[last.name], rel_tol=0.02)
-    assert sweep._calibration([])(acrobot_one_step) == 1.0
-
-
 def test_hours_start_only_the_tasks_that_fit_and_leave_the_others_for_later(dask_client, tmp_path):
     tasks = build_tasks("smoke", ["01_accuracy"], ["Acrobot-v1"], runs_per_task=1)
     none_fit = run_sweep(tasks, tmp_path / "a", dask_client, progress=False, hours=0)

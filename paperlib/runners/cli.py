@@ -1,12 +1,11 @@
-"""Command line: `paperlib list`, `paperlib reproduce` (the notebooks in order under papermill), `paperlib sweep`
-(a preset as tasks on Dask), `paperlib headlines` (the README's), tuning sweeps."""
+"""Command line: `paperlib list`, `paperlib reproduce` (a preset's notebooks, whole) and `paperlib sweep` (a preset
+cut into tasks) on one scheduler, `paperlib headlines` (the README's), tuning sweeps."""
 
 from __future__ import annotations
 
 import argparse
 import os
 import sys
-import time
 from pathlib import Path
 from typing import Sequence
 
@@ -24,7 +23,7 @@ from ..control.planning import CRITICS
 from ..control.tuning import PROTOCOLS, REWARD_CHECK_RUNS
 from ..domains import CONTROL_ENV_IDS
 from . import sweep
-from .execution import NotebookFailed, notebook_specs, one_thread, preset_jobs, run_notebook, spec_module, specs_by_name
+from .execution import NotebookFailed, notebook_specs, one_thread, spec_module
 from .publish import build_site, collect
 
 
@@ -63,24 +62,27 @@ def _preset_lines(spec, preset: str) -> str:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    specs = specs_by_name(args.only)
     root = Path(args.output_dir) if args.output_dir else output_root()
-    jobs = []
-    for spec in specs:
-        for subdir, job in preset_jobs(spec, args.preset, args.device):
-            if args.env_ids and "env_id" in job and job["env_id"] not in args.env_ids:
-                continue  # a per-domain notebook's other domains; notebooks without domains always run
-            jobs.append((spec, job, subdir, results_dir(root, spec, args.preset, subdir or None)))
-    # The report reads what the others wrote: it runs alone, after them.
-    report = [j for j in jobs if j[0].name == "04_report"]
-    work = [j for j in jobs if j[0].name != "04_report"]
-    start = time.perf_counter()
-    for batch in (work, report):
-        _run_jobs(batch, args.preset, args.workers, not args.quiet, root / args.preset)
-    print(f"\npaperlib: {len(jobs)} notebook runs in {time.perf_counter() - start:.0f} s under {root / args.preset}")
-    copies = collect(root / args.preset)
-    print(f"paperlib: {len(copies)} executed notebooks for readers in {root / args.preset / 'notebooks'}")
-    return 0
+    base = root / args.preset
+    tasks = sweep.build_tasks(args.preset, args.only, args.env_ids, device=args.device, whole=True)
+    print(f"paperlib: {len(tasks)} notebook runs at preset {args.preset!r}, {args.workers} at a time", flush=True)
+    try:
+        result = sweep.reproduce(tasks, base, args.workers, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print("paperlib: interrupted; the finished runs' results and times are kept", file=sys.stderr)
+        return 130
+    _report_failures(result)
+    print(f"\npaperlib: {len(result.done)} of {len(tasks)} notebook runs in {result.seconds:.0f} s under {base}")
+    copies = collect(base)
+    print(f"paperlib: {len(copies)} executed notebooks for readers in {base / 'notebooks'}")
+    return 0 if result.ok else 1
+
+
+def _report_failures(result: sweep.SweepResult) -> None:
+    for error in result.failed.values():
+        print(f"paperlib: FAILED {error}", file=sys.stderr)
+    for name, why in result.skipped.items():
+        print(f"paperlib: skipped {name}: {why}", file=sys.stderr)
 
 
 def cmd_site(args: argparse.Namespace) -> int:
@@ -122,75 +124,6 @@ def readme_notes(tables) -> dict[str, dict[str, str]]:
     return {preset: provenance.notes(table) for preset, table in tables.items()}
 
 
-def _run_job(name: str, job: dict, preset: str, out: Path, log_output: bool) -> float:
-    """One notebook run by name (a spec holds functions, which a worker process cannot be sent)."""
-    t0 = time.perf_counter()
-    run_notebook(specs_by_name([name])[0], preset, job, out, log_output=log_output)
-    return time.perf_counter() - t0
-
-
-def _run_jobs(jobs: list, preset: str, workers: int, log_output: bool, base: Path) -> None:
-    """Run notebook jobs, ``workers`` at a time, recording each one's wall time in ``base``/timings.csv.
-
-    With more than one worker (and more than one job), each job runs in its own process with one
-    thread (OMP_NUM_THREADS=1), so that they do not oversubscribe the cores. If a job fails, the
-    jobs not yet started are cancelled, the finished ones' times are kept, and the error is raised.
-    """
-    if workers == 1 or len(jobs) <= 1:
-        for i, (spec, job, subdir, out) in enumerate(jobs, 1):
-            label = spec.name + (f" [{subdir}]" if subdir else "")
-            print(f"\n=== [{i}/{len(jobs)}] {label} at preset {preset!r} -> {out}", flush=True)
-            seconds = _run_job(spec.name, job, preset, out, log_output)
-            print(f"=== [{i}/{len(jobs)}] {label} done in {seconds:.0f} s", flush=True)
-            _record_timings(base, [(spec.name, subdir, seconds)], workers=1)
-        return
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=one_thread)
-    try:
-        futures = {
-            pool.submit(_run_job, spec.name, job, preset, out, False): (spec.name, subdir)
-            for spec, job, subdir, out in _longest_first(jobs, base)
-        }
-        print(f"\n=== {len(jobs)} notebook runs at preset {preset!r}, {workers} at a time", flush=True)
-        for done, future in enumerate(as_completed(futures), 1):
-            name, subdir = futures[future]
-            seconds = future.result()
-            print(
-                f"=== [{done}/{len(jobs)}] {name}" + (f" [{subdir}]" if subdir else "") + f" done in {seconds:.0f} s",
-                flush=True,
-            )
-            _record_timings(base, [(name, subdir, seconds)], workers=workers)
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _longest_first(jobs: list, base: Path) -> list:
-    """Jobs ordered so that the longest start first (fewer idle workers at the end): by the times an
-    earlier run recorded in ``base``/timings.csv, else the later notebooks first (Breakout is the
-    longest single job at the quick preset)."""
-    from ..evidence.report import timings
-
-    known = {(r.notebook, r.job): float(r.seconds) for r in timings(base).itertuples()}
-    order = {name: i for i, name in enumerate(sorted({j[0].name for j in jobs}))}
-    return sorted(jobs, key=lambda j: (-known.get((j[0].name, j[2]), float("inf")), -order[j[0].name]))
-
-
-def _record_timings(base: Path, times: list[tuple[str, str, float]], workers: int) -> None:
-    """Merge these runs' wall times into ``base``/timings.csv (a rerun replaces its own rows)."""
-    import pandas as pd
-
-    from ..evidence.report import timings
-    from ..util.results import save_csv
-
-    new = pd.DataFrame(times, columns=["notebook", "job", "seconds"]).assign(workers=workers)
-    new["seconds"] = new["seconds"].round(1)
-    old = timings(base)
-    keep = ~old.set_index(["notebook", "job"]).index.isin(new.set_index(["notebook", "job"]).index)
-    save_csv(pd.concat([old[keep], new], ignore_index=True).sort_values(["notebook", "job"]), base / "timings.csv")
-
-
 def cmd_sweep(args: argparse.Namespace) -> int:
     root = Path(args.output_dir) if args.output_dir else output_root()
     base = root / args.preset
@@ -220,10 +153,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         client.close()
         if cluster is not None:
             cluster.close()
-    for error in result.failed.values():
-        print(f"paperlib: FAILED {error}", file=sys.stderr)
-    for name, why in result.skipped.items():
-        print(f"paperlib: skipped {name}: {why}", file=sys.stderr)
+    _report_failures(result)
     for name, why in result.deferred.items():
         print(f"paperlib: left for a later sweep {name}: {why}", file=sys.stderr)
     print(f"paperlib: {len(result.done)} of {len(tasks)} tasks done in {result.seconds:.0f} s under {base}")
@@ -386,7 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     p_list = sub.add_parser("list", help="notebooks, their parameters and presets")
     p_list.set_defaults(func=cmd_list)
-    p_rep = sub.add_parser("reproduce", help="run the notebooks in order under papermill")
+    p_rep = sub.add_parser(
+        "reproduce", help="run every notebook of a preset whole under papermill (the sweep's scheduler, locally)"
+    )
     p_rep.add_argument(
         "--preset",
         default=default_preset(),
@@ -403,13 +335,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"run 01 and 02 only on these control domains, of {list(CONTROL_ENV_IDS)}",
     )
     p_rep.add_argument("--output-dir", help="root of the results (default: outputs/)")
-    p_rep.add_argument("--quiet", action="store_true", help="do not stream the notebooks' own output")
+    p_rep.add_argument("--quiet", action="store_true", help="no progress bar")
     p_rep.add_argument(
         "--workers",
         type=_positive,
         default=2,
-        help="notebook runs at a time, each on one thread (default 2, as `make reproduce`; "
-        "1: in order, with PyTorch's threads)",
+        help="notebook runs at a time, each on one thread (default 2, as `make reproduce`), longest first",
     )
     p_rep.add_argument("--device", choices=DEVICES, help=DEVICE_HELP)
     p_rep.set_defaults(func=cmd_reproduce)

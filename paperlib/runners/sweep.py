@@ -1,4 +1,7 @@
-"""`paperlib sweep`: a preset cut into notebook-run tasks, executed on Dask, merged into the notebooks' own tables.
+"""The one scheduler: a preset as notebook-run tasks on Dask, longest first; blocks merged into the notebooks' tables.
+
+`paperlib sweep` cuts a preset into blocks and merges; `paperlib reproduce` runs each job whole
+(``reproduce``), through the same loop (``run_sweep``).
 
 A *block* task runs a notebook on part of a job (a block of runs of one population) into its own folder
 ``<base>/sweep/tasks/<name>/``, named from a hash of everything that defines it; the folder appears,
@@ -31,7 +34,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
-import numpy as np
 import pandas as pd
 
 from ..config import Block, NotebookSpec, Param, repo_root
@@ -98,9 +100,11 @@ def build_tasks(
     env_ids: Sequence[str] | None = None,
     runs_per_task: int | None = None,
     device: str | None = None,
+    whole: bool = False,
 ) -> list[Task]:
     """The task graph of a preset: for each job of each notebook (``NotebookSpec.jobs``), its blocks
-    and their merge, or the job whole; the report (04) last, after everything else of the sweep.
+    and their merge, or the job whole (every job with ``whole``: what `paperlib reproduce` runs); the
+    report (04) last, after everything else of the sweep.
     ``runs_per_task`` (None: each population's own, ``runs_per_task_of``) is part of every block's
     name: a sweep resumes with the split it began with.
     ``device`` (None: the presets') goes to every notebook that takes one; 'cuda' is checked where
@@ -120,7 +124,11 @@ def build_tasks(
             if spec.name == "04_report":
                 report = Task(spec.name, preset, subdir, "whole", job)
                 continue
-            final = _job_tasks(spec, preset, subdir, job, runs_per_task)
+            final = (
+                [Task(spec.name, preset, subdir, "whole", job)]
+                if whole
+                else _job_tasks(spec, preset, subdir, job, runs_per_task)
+            )
             tasks += final
             finals.append(final[-1].name)
     if report is not None:
@@ -397,8 +405,7 @@ def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
     whose population has finished blocks among ``tasks``: their time scaled by its work (runs ×
     episodes × horizons) against theirs; else its job's time recorded by `paperlib reproduce` in
     ``base``/timings.csv, or at the quick preset (the committed outputs/quick/timings.csv), scaled by
-    the work of the task against that job's and calibrated by the finished blocks of other
-    populations (``_calibration``); a merge task: MERGE_SECONDS. NaN where nothing is known."""
+    the work of the task against that job's; a merge task: MERGE_SECONDS. NaN where nothing is known."""
     from ..evidence.report import timings
 
     recorded = {}
@@ -426,9 +433,6 @@ def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
             work_of[key] = sum(t.work for t in _job_blocks(task, preset))
         return TASK_OVERHEAD_S + seconds * task.work / work_of[key]
 
-    ratio = _calibration(
-        [(t, finished[t.name] / from_recorded(t)) for t in tasks if t.kind == "block" and not pd.isna(finished[t.name])]
-    )
     out = []
     for task in tasks:
         if not pd.isna(finished[task.name]):
@@ -439,40 +443,8 @@ def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
         elif task.kind == "merge":
             out.append(MERGE_SECONDS)
         else:
-            out.append(from_recorded(task) * (ratio(task) if task.kind == "block" else 1.0))
+            out.append(from_recorded(task))
     return pd.Series(out, index=[t.name for t in tasks], dtype=float)
-
-
-def _calibration(measured: Sequence[tuple[Task, float]], shrink: float = 1e-3):
-    """How far the recorded times' estimate is off for a block, learned from finished blocks' ratios
-    of measured to estimated seconds: log ratio = μ + (its domain's term) + (its population's term),
-    one term per job and per population label (the same critic and horizons on any domain), each
-    fitted by ridge least squares shrunk towards 0 (``shrink``). A block whose domain and population
-    both have finished blocks elsewhere gets both terms, one whose domain or population has none gets
-    the other and μ; with nothing finished the ratio is 1. The times recorded at the quick preset
-    misjudge the paper preset's by population (the paper's Cart Pole one-step blocks took 0.53× their
-    estimate, its multi-step blocks 1.4×) and by domain (Acrobot's episodes shorten as it learns,
-    Cart Pole's lengthen), so both are needed to carry one domain's measurements to another."""
-    rows = [(t, r) for t, r in measured if np.isfinite(r) and r > 0]
-    if not rows:
-        return lambda task: 1.0
-    jobs = sorted({(t.notebook, t.job) for t, _ in rows})
-    labels = sorted({(t.notebook, _unruns(t.label)) for t, _ in rows})
-    columns = {key: 1 + i for i, key in enumerate(jobs + labels)}
-
-    def design(task: Task) -> np.ndarray:
-        x = np.zeros(1 + len(columns))
-        x[0] = 1.0
-        for key in ((task.notebook, task.job), (task.notebook, _unruns(task.label))):
-            if key in columns:
-                x[columns[key]] = 1.0
-        return x
-
-    x = np.stack([design(t) for t, _ in rows])
-    y = np.log([r for _, r in rows])
-    penalty = np.diag([0.0] + [shrink] * len(columns))  # μ free, the terms shrunk towards 0
-    beta = np.linalg.solve(x.T @ x + penalty, x.T @ y)
-    return lambda task: float(np.exp(design(task) @ beta))
 
 
 def _population(task: Task) -> tuple[str, ...]:
@@ -616,14 +588,15 @@ def run_sweep(
     retries: int = DEFAULT_RETRIES,
     progress: bool = True,
     hours: float | None = None,
+    whole_preset: bool = True,
 ) -> SweepResult:
     """Run every task not already done, each once its dependencies are, longest (by estimate) first.
 
     A failed task (its notebook raised, or its worker was lost) is tried again up to ``retries``
     times, then reported with its error notebook; the tasks that read it are skipped, the others go
     on. Progress goes to a bar and to ``<base>/sweep/sweep.log``; the task table with each task's
-    status and seconds to ``<base>/sweep/tasks.csv``, rewritten as tasks finish, with the rest of the
-    preset's tasks as found on disk (``preset_status``). With ``hours``, a
+    status and seconds to ``<base>/sweep/tasks.csv``, rewritten as tasks finish, with (``whole_preset``)
+    the rest of the preset's tasks as found on disk (``preset_status``). With ``hours``, a
     task starts only when a worker is free and its estimate (``estimate_seconds``) ends it within
     ``hours`` of the sweep's start; the others are left ``deferred``, for a later sweep, so a sweep
     cut into sittings (or batch jobs of a fixed walltime) loses no task half run.
@@ -702,7 +675,7 @@ def run_sweep(
                 skip_readers(t.name)
 
     bar = tqdm(total=len(tasks), initial=len(done), desc="sweep", unit="task", disable=not progress, mininterval=2.0)
-    others = preset_status(tasks, base)
+    others = preset_status(tasks, base) if whole_preset else pd.DataFrame()
     _write_status(base, tasks, done, failed, skipped, seconds, attempts, others)
     with _interrupts_as_keyboard_interrupt() as interrupts:
         try:
@@ -767,6 +740,38 @@ def run_sweep(
     for error in failed.values():
         log.info("FAILED %s", error)
     return result
+
+
+def reproduce(tasks: Sequence[Task], base: Path, workers: int, progress: bool = True) -> SweepResult:
+    """`paperlib reproduce`: ``tasks`` (whole jobs, ``build_tasks(..., whole=True)``) all run again on a
+    local cluster of ``workers``, through the sweep's own loop (``run_sweep``: longest first by the times
+    recorded before, each once what it reads is done, no retry), each one's seconds recorded in
+    ``base``/timings.csv as it is known, even if the run is interrupted."""
+    base = Path(base)
+    for t in tasks:
+        if is_done(base, t):
+            shutil.rmtree(task_dir(base, t.name))
+    client, cluster = connect(None, workers)
+    try:
+        return run_sweep(tasks, base, client, retries=0, progress=progress, whole_preset=False)
+    finally:
+        client.close()
+        cluster.close()
+        finished = [t for t in tasks if is_done(base, t)]
+        record_timings(base, [(t.notebook, t.job, task_record(base, t.name)["seconds"]) for t in finished], workers)
+
+
+def record_timings(base: Path, times: Sequence[tuple[str, str, float]], workers: int) -> None:
+    """Merge these runs' wall times into ``base``/timings.csv (a rerun replaces its own rows)."""
+    from ..evidence.report import timings
+
+    if not times:
+        return
+    new = pd.DataFrame(times, columns=["notebook", "job", "seconds"]).assign(workers=workers)
+    new["seconds"] = new["seconds"].round(1)
+    old = timings(base)
+    keep = ~old.set_index(["notebook", "job"]).index.isin(new.set_index(["notebook", "job"]).index)
+    save_csv(pd.concat([old[keep], new], ignore_index=True).sort_values(["notebook", "job"]), base / "timings.csv")
 
 
 def _counts(tasks, done, failed, skipped, client, running) -> dict[str, int]:
