@@ -279,31 +279,65 @@ def test_a_block_is_estimated_from_the_finished_blocks_of_its_population(tmp_pat
     assert est[other.name] != 100.0  # another population: not informed by it
 
 
+def _plain(fail=(), seconds=0.0):
+    """A task runner without a notebook, for the scheduler's own tests: it writes the finished folder
+    ``execute_task`` would (its task.json) after ``seconds``, or raises TaskFailed for a task in ``fail``."""
+
+    def execute(task, base):
+        from dataclasses import asdict
+        from pathlib import Path
+
+        from paperlib.util.results import write_json
+
+        if task.name in fail:
+            raise sweep.TaskFailed(f"{task.name}: ValueError: planned")
+        time.sleep(seconds)
+        record = {"name": task.name, "seconds": seconds, "host": "test", "task": asdict(task)}
+        folder = task_dir(Path(base), task.name)
+        folder.mkdir(parents=True)
+        write_json(folder / "task.json", record)
+        return record
+
+    return execute
+
+
 def test_hours_start_only_the_tasks_that_fit_and_leave_the_others_for_later(dask_client, tmp_path):
     tasks = build_tasks("smoke", ["01_accuracy"], ["Acrobot-v1"], runs_per_task=1)
-    none_fit = run_sweep(tasks, tmp_path / "a", dask_client, progress=False, hours=0)
+    none_fit = run_sweep(tasks, tmp_path / "a", dask_client, progress=False, hours=0, execute=_plain())
     assert none_fit.ok and none_fit.done == [] and set(none_fit.deferred) == {t.name for t in tasks}
     assert not list((tmp_path / "a" / "sweep" / "tasks").glob("[!.]*"))  # nothing ran
     assert "would end it after 0 h" in none_fit.deferred[tasks[0].name]
     assert "it reads" in none_fit.deferred[tasks[-1].name]  # the merge waits on its blocks
     one = [t for t in tasks if t.kind == "block"][:1]
-    fits = run_sweep(one, tmp_path / "b", dask_client, progress=False, hours=1)
+    fits = run_sweep(one, tmp_path / "b", dask_client, progress=False, hours=1, execute=_plain())
     assert fits.ok and fits.done == [one[0].name] and not fits.deferred
 
 
 def test_a_failing_task_is_retried_reported_and_the_others_go_on(dask_client, tmp_path):
-    bad = Task("00_theory", "smoke", "", "whole", {"n_states": 1})  # fails when the notebook checks it
+    bad = Task("00_theory", "smoke", "", "whole", {"n_states": 1})
     reader = Task("04_report", "smoke", "", "whole", {}, deps=(bad.name,))
-    good = next(t for t in build_tasks("smoke", ["01_accuracy"], ["Acrobot-v1"], runs_per_task=1) if t.kind == "block")
-    result = run_sweep([bad, reader, good], tmp_path, dask_client, retries=1, progress=False)
+    good = Task("00_theory", "smoke", "", "whole", {})
+    execute = _plain(fail={bad.name})
+    result = run_sweep([bad, reader, good], tmp_path, dask_client, retries=1, progress=False, execute=execute)
     assert result.done == [good.name] and list(result.skipped) == [reader.name]
-    assert "ParameterError" in result.failed[bad.name] and "'n_states'" in result.failed[bad.name]
-    kept = result.failed[bad.name].split("error notebook: ")[1].rstrip(")")
-    assert kept.endswith("00_theory.failed.ipynb") and os.path.exists(kept)
+    assert result.failed[bad.name] == f"{bad.name}: ValueError: planned"
     status = pd.read_csv(tmp_path / "sweep" / "tasks.csv").set_index("name")
     assert status.loc[bad.name, "attempts"] == 2 and status.loc[bad.name, "status"] == "failed"
     assert status.loc[reader.name, "status"] == "skipped" and status.loc[good.name, "status"] == "done"
     assert not task_dir(tmp_path, bad.name).exists()
+
+
+def test_a_failed_task_keeps_its_error_notebook_and_leaves_no_folder(tmp_path, monkeypatch):
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # execute_task sets them for its kernels
+        monkeypatch.setenv(name, "1")
+    bad = Task("00_theory", "smoke", "", "whole", {"n_states": 1})  # fails when the notebook checks it
+    with pytest.raises(sweep.TaskFailed) as failed:
+        sweep.execute_task(bad, str(tmp_path))
+    error = str(failed.value)
+    assert "ParameterError" in error and "'n_states'" in error
+    kept = error.split("error notebook: ")[1].rstrip(")")
+    assert kept.endswith("00_theory.failed.ipynb") and os.path.exists(kept)
+    assert not task_dir(tmp_path, bad.name).exists() and not list((tmp_path / "sweep" / "tasks").glob(".*"))
 
 
 def test_bad_input_fails_fast_with_the_parameter_named(tmp_path, capsys):
@@ -336,26 +370,26 @@ def test_the_local_workers_keep_tensors_above_128_kib_on_the_heap(dask_client):
 def test_a_task_whose_worker_is_lost_runs_again(dask_client, tmp_path):
     import threading
 
-    task = next(t for t in build_tasks("smoke", ["01_accuracy"], ["Acrobot-v1"], runs_per_task=1) if t.kind == "block")
+    task = Task("00_theory", "smoke", "", "whole", {})
     killed = []
 
     def kill_its_worker():  # once the task runs, kill the worker process that runs it
         deadline = time.time() + 120
         while time.time() < deadline and not killed:
             for worker, keys in dask_client.processing().items():
-                if any(str(k).startswith(task.name) for k in keys) and list((tmp_path / "sweep" / "tasks").glob(".*")):
+                if any(str(k).startswith(task.name) for k in keys):
                     pid = dask_client.run(os.getpid, workers=[worker])[worker]
                     os.kill(pid, signal.SIGKILL)
                     killed.append(pid)
                     return
-            time.sleep(0.2)
+            time.sleep(0.1)
 
     killer = threading.Thread(target=kill_its_worker)
     killer.start()
-    result = run_sweep([task], tmp_path, dask_client, progress=False)
+    result = run_sweep([task], tmp_path, dask_client, progress=False, execute=_plain(seconds=3.0))
     killer.join()
     assert killed and result.ok and result.done == [task.name]
-    assert (task_dir(tmp_path, task.name) / "accuracy.csv.xz").exists()
+    assert (task_dir(tmp_path, task.name) / "task.json").exists()
 
 
 def test_a_changed_engine_source_marks_finished_blocks_older_and_a_plot_or_a_claim_does_not(tmp_path, capsys):

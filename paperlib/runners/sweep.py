@@ -32,7 +32,7 @@ import uuid
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import pandas as pd
 
@@ -589,6 +589,7 @@ def run_sweep(
     progress: bool = True,
     hours: float | None = None,
     whole_preset: bool = True,
+    execute: Callable[[Task, str], dict[str, Any]] | None = None,
 ) -> SweepResult:
     """Run every task not already done, each once its dependencies are, longest (by estimate) first.
 
@@ -599,7 +600,8 @@ def run_sweep(
     the rest of the preset's tasks as found on disk (``preset_status``). With ``hours``, a
     task starts only when a worker is free and its estimate (``estimate_seconds``) ends it within
     ``hours`` of the sweep's start; the others are left ``deferred``, for a later sweep, so a sweep
-    cut into sittings (or batch jobs of a fixed walltime) loses no task half run.
+    cut into sittings (or batch jobs of a fixed walltime) loses no task half run. ``execute`` (default
+    ``execute_task``) runs one task on a worker and returns its record, having written its folder.
     """
     from distributed import as_completed
     from tqdm import tqdm
@@ -644,7 +646,7 @@ def run_sweep(
     def submit(task: Task) -> None:
         attempts[task.name] = attempts.get(task.name, 0) + 1
         future = client.submit(
-            execute_task,
+            execute or execute_task,
             task,
             str(base),
             key=f"{task.name}-{attempts[task.name]}",
