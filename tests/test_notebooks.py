@@ -168,6 +168,39 @@ def test_readme_is_short_and_its_links_resolve():
     assert (root / "LICENSE").exists() and (root / "CITATION.cff").exists()
 
 
+MACHINE_PATH = r"(?<![\w.~-])/(?:tmp|work|home|root|Users|mnt|var|opt|scratch)/"
+
+
+def test_no_committed_notebook_or_report_names_a_machine_path():
+    """What readers open names repository paths only: the executed notebooks for readers and each
+    preset's REPORT.md."""
+    import re
+
+    from paperlib.config import repo_root
+
+    root = repo_root()
+    pages = [*sorted(root.glob("outputs/*/notebooks/*.ipynb")), *sorted(root.glob("outputs/*/REPORT.md"))]
+    assert len(pages) >= 10
+    named = {p.relative_to(root).as_posix(): re.findall(MACHINE_PATH + r"\S{0,40}", p.read_text()) for p in pages}
+    assert not {page: found[:3] for page, found in named.items() if found}
+
+
+def test_a_notebook_for_readers_names_paths_from_the_repository():
+    from paperlib.runners.publish import relative_paths
+
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["papermill"] = {"input_path": "/srv/x/repo/notebooks/01_accuracy.ipynb", "parameters": {}}
+    nb.metadata["papermill"]["parameters"]["output_dir"] = "/srv/x/repo/outputs/quick/01_accuracy"
+    cell = nbformat.v4.new_code_cell('output_dir = "/srv/x/repo/outputs/quick/01_accuracy"')
+    cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text="written: /srv/x/repo/outputs/quick/a.csv\n")]
+    nb.cells = [cell]
+    out = relative_paths(nb)
+    assert out.cells[0].source == 'output_dir = "outputs/quick/01_accuracy"'
+    assert out.cells[0].outputs[0].text == "written: outputs/quick/a.csv\n"
+    assert out.metadata.papermill.parameters.output_dir == "outputs/quick/01_accuracy"
+    assert "/srv/x" not in nbformat.writes(out)
+
+
 @pytest.mark.parametrize("spec", notebook_specs(), ids=lambda s: s.name)
 def test_every_runner_puts_a_domain_in_one_folder(spec, tmp_path, monkeypatch):
     """One layout: <root>/<preset>/<notebook>/[<env_id>/] for `paperlib reproduce`, `paperlib sweep` and

@@ -119,14 +119,35 @@ def stale(notebooks: list[Path]) -> list[str]:
 
 
 def _for_readers(nb: nbformat.NotebookNode) -> nbformat.NotebookNode:
-    """An executed notebook as readers get it: no stderr (progress bars, warnings), no widget state."""
+    """An executed notebook as readers get it: no stderr (progress bars, warnings), no widget state, and
+    every path relative to the repository that ran it (``relative_paths``)."""
     for cell in nb.cells:
         if cell.cell_type == "code":
             cell.outputs = [
                 o for o in cell.outputs if not (o.get("output_type") == "stream" and o.get("name") == "stderr")
             ]
     nb.metadata.pop("widgets", None)
-    return nb
+    return relative_paths(nb)
+
+
+def relative_paths(nb: nbformat.NotebookNode) -> nbformat.NotebookNode:
+    """``nb`` with the checkout that ran it (papermill's ``input_path`` up to ``notebooks/``) cut from every
+    string: its parameters, outputs and metadata name repository paths, never the machine's."""
+    source = str(nb.metadata.get("papermill", {}).get("input_path") or "")
+    head, found, _ = source.rpartition("notebooks/")
+    if not found or not head.startswith("/"):
+        return nb
+
+    def cut(node):
+        if isinstance(node, str):
+            return node.replace(head, "")
+        if isinstance(node, list):
+            return [cut(v) for v in node]
+        if isinstance(node, dict):
+            return type(node)({k: cut(v) for k, v in node.items()})
+        return node
+
+    return nbformat.from_dict(cut(nb))
 
 
 def collect(base: Path) -> list[Path]:
