@@ -19,7 +19,7 @@ reproduce: $(STAMP)
 
 # The static HTML site of the committed quick preset's executed notebooks (nbconvert), in site/.
 docs: $(STAMP)
-	$(BIN)/paperlib site --preset quick --site site
+	$(BIN)/paperlib site --presets quick paper --site site
 
 # ruff (lint and format check, configured in pyproject.toml) over the library, tests and benchmarks.
 lint: $(STAMP)

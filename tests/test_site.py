@@ -89,24 +89,35 @@ def test_a_notebooks_stamp_covers_the_engine_it_runs_and_nothing_else(tmp_path):
     assert publish.source_stamp(accuracy, tmp_path) != before[accuracy]
 
 
-def test_the_site_of_executed_notebooks_opens_in_a_browser(smoke_reproduce, tmp_path):
-    """make docs builds the site from the committed executed notebooks (where there are none yet, from the
-    smoke run's, whose figures are not inline); a headless Chromium renders a page, figures included."""
+def test_the_site_opens_in_a_browser_with_its_verdicts_figures_and_equations(smoke_reproduce, tmp_path):
+    """make docs builds the site from the committed executed notebooks of both presets (where there are
+    none yet, from the smoke run's); a headless Chromium renders the landing page with every claim's
+    verdict and the forest plot, a notebook's figures, and the theory notebook's equations typeset with
+    no network (no raw TeX left in the page's text)."""
+    import html
+    import re
+
     if BROWSER is None:
         pytest.skip("no Chromium here (.ci/run installs Debian's)")
     committed = sorted((OUTPUTS / "quick" / "notebooks").glob("*.ipynb"))
-    notebooks = OUTPUTS / "quick" / "notebooks" if committed else smoke_reproduce / "smoke" / "notebooks"
-    assert {p.name for p in notebooks.glob("*.ipynb")} >= {"00_theory.ipynb", "03_breakout.ipynb"}
-    index = publish.build_site(notebooks, tmp_path / "site")
-    page = tmp_path / "site" / "03_breakout.html"
-    assert page.name in index.read_text()
+    root, presets = (OUTPUTS, PRESETS) if committed else (smoke_reproduce, ["smoke"])
+    site = tmp_path / "site"
+    index = publish.build_site(root, site, presets)
+    landing = index.read_text()
+    claims = pd.read_csv(root / presets[0] / "claims.csv")
+    assert all(f"The {p} preset" in landing for p in presets)
+    assert all(html.escape(d) in landing for d in claims["description"])
+    assert 'src="forest.png"' in landing and (site / "forest.png").stat().st_size > 20_000
     flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run"]
     flags += ["--disable-background-networking", "--disable-component-update", "--disable-sync"]
     flags += [f"--user-data-dir={tmp_path / 'profile'}"]
-    shot = tmp_path / "site.png"
     run = lambda *a: subprocess.run([BROWSER, *flags, *a], capture_output=True, text=True, timeout=120)  # noqa: E731
-    run(f"--screenshot={shot}", "--window-size=1200,1600", page.as_uri())
+    shot = tmp_path / "site.png"
+    run(f"--screenshot={shot}", "--window-size=1200,1600", index.as_uri())
     assert shot.exists() and shot.stat().st_size > 20_000  # a rendered page, not a blank one
-    dom = run("--dump-dom", page.as_uri()).stdout
+    dom = run("--dump-dom", (site / presets[0] / "03_breakout.html").as_uri()).stdout
     assert "Atari Breakout" in dom
     assert dom.count("data:image/png;base64") >= (4 if committed else 1)  # the notebook's figures
+    theory = run("--virtual-time-budget=30000", "--dump-dom", (site / presets[0] / "00_theory.html").as_uri()).stdout
+    text = re.sub(r"<[^>]+>", "", re.sub(r"(?s)<script.*?</script>", "", theory))
+    assert "MathJax" in theory and "$$" not in text and "\\frac" not in text  # typeset, not raw TeX

@@ -87,14 +87,14 @@ def _report_failures(result: sweep.SweepResult) -> None:
 
 def cmd_site(args: argparse.Namespace) -> int:
     root = Path(args.output_dir) if args.output_dir else output_root()
-    notebooks = root / args.preset / "notebooks"
-    if not any(notebooks.glob("*.ipynb")):
-        raise ParameterError(
-            f"parameter '--preset' = {args.preset!r} is not allowed here: {notebooks} holds no executed notebook; "
-            "`paperlib reproduce` writes them"
-        )
-    index = build_site(notebooks, Path(args.site))
-    print(f"paperlib: the site of {notebooks} is at {index}")
+    for preset in args.presets:
+        if not any((root / preset / "notebooks").glob("*.ipynb")):
+            raise ParameterError(
+                f"parameter '--presets' = {preset!r} is not allowed here: {root / preset / 'notebooks'} holds no "
+                "executed notebook; `paperlib reproduce` (or `sweep`) writes them"
+            )
+    index = build_site(root, Path(args.site), args.presets)
+    print(f"paperlib: the site of {', '.join(args.presets)} is at {index}")
     return 0
 
 
@@ -344,8 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_rep.add_argument("--device", choices=DEVICES, help=DEVICE_HELP)
     p_rep.set_defaults(func=cmd_reproduce)
-    p_site = sub.add_parser("site", help="a static HTML site of a preset's executed notebooks (make docs)")
-    p_site.add_argument("--preset", default="quick", choices=PRESETS)
+    p_site = sub.add_parser("site", help="a static HTML site: the verdicts and the executed notebooks (make docs)")
+    p_site.add_argument("--presets", nargs="+", default=["quick", "paper"], choices=PRESETS)
     p_site.add_argument("--output-dir", help="root of the results (default: outputs/)")
     p_site.add_argument("--site", default="site", help="where the site goes (default: %(default)s)")
     p_site.set_defaults(func=cmd_site)

@@ -6,7 +6,9 @@ import ast
 import hashlib
 import html
 import json
+import re
 from pathlib import Path
+from typing import Sequence
 
 import nbformat
 
@@ -168,29 +170,104 @@ def collect(base: Path) -> list[Path]:
     return out
 
 
-def build_site(notebooks: Path, site: Path, title: str = "paperlib: the executed notebooks") -> Path:
-    """A static HTML site of the executed notebooks in ``notebooks`` (nbconvert's lab template, figures
-    embedded), with an index page; returns the index's path."""
+# MathJax 2 from the jupyter-server-mathjax package, copied beside the pages: equations render offline.
+MATHJAX_CONFIG = "TeX-AMS-MML_HTMLorMML-full,Safe"
+
+
+def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "paper")) -> Path:
+    """A static HTML site of what readers see: a landing page (each preset's verdicts from its claims.csv,
+    the forest plot of every claim, links to the notebooks), and each preset's executed notebooks
+    (``outputs/<preset>/notebooks/``, nbconvert's lab template, figures embedded) under ``<preset>/``,
+    their equations typeset by a MathJax shipped with the site. Returns the landing page's path."""
+    import shutil
+
+    import jupyter_server_mathjax
+    import pandas as pd
     from nbconvert import HTMLExporter
 
+    site = Path(site)
     site.mkdir(parents=True, exist_ok=True)
-    exporter = HTMLExporter(template_name="lab", embed_images=True)  # figures linked from markdown, embedded
-    pages = []
-    for path in sorted(Path(notebooks).glob("*.ipynb")):
-        resources = {"metadata": {"path": str(path.parent)}}
-        body, _ = exporter.from_notebook_node(nbformat.read(path, as_version=4), resources=resources)
-        page = site / f"{path.stem}.html"
-        atomic_write(page, lambda tmp, body=body: tmp.write_text(body, encoding="utf-8"))
-        pages.append(page)
-    items = "\n".join(f'<li><a href="{p.name}">{html.escape(p.stem.replace("--", " · "))}</a></li>' for p in pages)
+    static = Path(jupyter_server_mathjax.__file__).parent / "static"
+    shutil.copytree(static, site / "mathjax", dirs_exist_ok=True)
+    exporter = HTMLExporter(
+        template_name="lab", embed_images=True, mathjax_url=f"../mathjax/MathJax.js?config={MATHJAX_CONFIG}"
+    )
+    sections, tables = [], {}
+    for preset in presets:
+        notebooks = sorted((Path(outputs) / preset / "notebooks").glob("*.ipynb"))
+        if not notebooks:
+            continue
+        pages = []
+        for path in notebooks:
+            resources = {"metadata": {"path": str(path.parent)}}
+            body, _ = exporter.from_notebook_node(nbformat.read(path, as_version=4), resources=resources)
+            body = re.sub(r'<script src="https?://[^"]*require[^"]*"></script>', "", body)  # widgets only: none here
+            page = site / preset / f"{path.stem}.html"
+            page.parent.mkdir(exist_ok=True)
+            atomic_write(page, lambda tmp, body=body: tmp.write_text(body, encoding="utf-8"))
+            pages.append(page)
+        claims = Path(outputs) / preset / "claims.csv"
+        tables[preset] = pd.read_csv(claims, keep_default_na=False, na_values=[""]) if claims.exists() else None
+        sections.append(_preset_section(preset, pages, tables[preset]))
+    figure = _forest_figure({p: t for p, t in tables.items() if t is not None}, site)
     index = site / "index.html"
     text = (
-        f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title></head>"
-        f"<body><h1>{html.escape(title)}</h1><p>Asadi, Cater, Misra &amp; Littman (2018), reproduced: "
-        f"each notebook as it ran at the quick preset.</p><ul>\n{items}\n</ul></body></html>\n"
+        "<!doctype html><html><head><meta charset='utf-8'><title>paperlib</title>"
+        "<style>body{font-family:sans-serif;max-width:70em;margin:auto;padding:1em}"
+        "table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:0.2em 0.5em}"
+        ".holds{color:#00734d}.contradicted{color:#b04500}.undecided{color:#555}</style></head><body>"
+        "<h1>paperlib</h1><p>A reproduction of Asadi, Cater, Misra &amp; Littman (2018), <i>Towards a Simple "
+        "Approach to Multi-step Model-based Reinforcement Learning</i>: every claim of the paper tested at two "
+        "presets, with the executed notebooks that computed it. A claim <b>holds</b> when the interval of its "
+        "statistic lies on the paper's side of the threshold, is <b>contradicted</b> on the other side, and "
+        "<b>undecided</b> when it contains it.</p>"
+        + (
+            f'<h2>Every claim, both presets</h2><p><img src="{figure}" alt="forest plot" style="width:100%"></p>'
+            if figure
+            else ""
+        )
+        + "".join(sections)
+        + "</body></html>\n"
     )
     atomic_write(index, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     return index
+
+
+def _preset_section(preset: str, pages: list[Path], claims) -> str:
+    links = " · ".join(f'<a href="{preset}/{p.name}">{html.escape(p.stem.replace("--", " · "))}</a>' for p in pages)
+    out = f"<h2>The {html.escape(preset)} preset</h2><p>Notebooks: {links}</p>"
+    if claims is None:
+        return out
+    rows = []
+    for r in claims.itertuples():
+        interval = (
+            f"{r.estimate:.3g} [{r.low:.3g}, {r.high:.3g}] ({r.level:.1%})"
+            if r.rule == "bootstrap" and r.verdict not in ("not testable", "missing") and r.estimate == r.estimate
+            else ""
+        )
+        cells = (r.notebook, r.description, r.env_id if isinstance(r.env_id, str) else "", r.verdict, interval)
+        rows.append(
+            "<tr>"
+            + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells[:3])
+            + f'<td class="{html.escape(r.verdict)}">{html.escape(r.verdict)}</td><td>{html.escape(interval)}</td></tr>'
+        )
+    head = "<tr><th>notebook</th><th>claim</th><th>domain</th><th>verdict</th><th>estimate [interval] (level)</th></tr>"
+    return out + f"<table>{head}{''.join(rows)}</table>"
+
+
+def _forest_figure(tables, site: Path) -> str:
+    """The forest plot of the paper's claims at every preset, as ``site``/forest.png ("" if none)."""
+    if not tables:
+        return ""
+    import matplotlib.pyplot as plt
+
+    from ..evidence.claims import PAPER_NOTEBOOKS
+    from ..plots.forest import forest
+
+    fig = forest({p: t[t["notebook"].isin(PAPER_NOTEBOOKS)] for p, t in tables.items()})
+    fig.savefig(site / "forest.png", dpi=90)
+    plt.close(fig)
+    return "forest.png"
 
 
 def parameter_drift(base: Path, specs) -> list[str]:
