@@ -121,3 +121,19 @@ def test_the_site_opens_in_a_browser_with_its_verdicts_figures_and_equations(smo
     theory = run("--virtual-time-budget=30000", "--dump-dom", (site / presets[0] / "00_theory.html").as_uri()).stdout
     text = re.sub(r"<[^>]+>", "", re.sub(r"(?s)<script.*?</script>", "", theory))
     assert "MathJax" in theory and "$$" not in text and "\\frac" not in text  # typeset, not raw TeX
+
+
+def test_the_forest_plot_draws_a_panel_per_claim_with_an_interval():
+    import matplotlib.pyplot as plt
+
+    from paperlib.plots.forest import forest, forest_rows
+
+    tables = publish.preset_claims(OUTPUTS)
+    assert set(tables) == set(PRESETS)
+    rows = forest_rows(tables)
+    assert set(rows["rule"]) == {"bootstrap"} and rows["estimate"].notna().all() and set(rows["preset"]) == set(PRESETS)
+    fig = forest(tables)
+    panels = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(panels) == rows["claim_id"].nunique()
+    assert sum(len(ax.get_yticks()) for ax in panels) == len(rows)  # a row per (claim, domain, preset)
+    plt.close(fig)

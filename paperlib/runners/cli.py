@@ -24,7 +24,7 @@ from ..control.tuning import PROTOCOLS, REWARD_CHECK_RUNS
 from ..domains import CONTROL_ENV_IDS
 from . import sweep
 from .execution import NotebookFailed, notebook_specs, one_thread, spec_module
-from .publish import build_site, collect
+from .publish import build_site, collect, preset_claims, write_forest
 
 
 def cmd_list(_: argparse.Namespace) -> int:
@@ -98,9 +98,12 @@ def cmd_site(args: argparse.Namespace) -> int:
     return 0
 
 
+FOREST = "forest.png"  # under outputs/: the README's forest plot of both presets
+
+
 def cmd_headlines(args: argparse.Namespace) -> int:
-    """The README's headline lines of the quick and the paper preset, written from their outputs, and the
-    account of what computed them in each preset's REPORT.md."""
+    """The README's headline lines of the quick and the paper preset, written from their outputs, the
+    account of what computed them in each preset's REPORT.md, and the forest plot of every claim."""
     from ..evidence import progress
     from ..util.results import atomic_write
     from . import provenance
@@ -112,7 +115,9 @@ def cmd_headlines(args: argparse.Namespace) -> int:
     for preset, table in tables.items():
         if args.reports and (outputs / preset / "REPORT.md").exists():
             provenance.write_section(outputs / preset / "REPORT.md", table)
-    reports = ", and what computed each preset's results in its REPORT.md" if args.reports else ""
+    if args.reports:
+        write_forest(preset_claims(outputs), outputs / FOREST)
+    reports = f", what computed each preset's results in its REPORT.md, and {outputs / FOREST}" if args.reports else ""
     print(f"written: the headlines of {readme}{reports}")
     return 0
 
@@ -360,7 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--reports",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="also rewrite each preset's REPORT.md section on what computed its results (default: yes)",
+        help="also rewrite each preset's REPORT.md section on what computed its results, and the forest plot "
+        "of both presets (outputs/forest.png; default: yes)",
     )
     p_head.set_defaults(func=cmd_headlines)
     p_sw = sub.add_parser(

@@ -182,7 +182,6 @@ def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "pa
     import shutil
 
     import jupyter_server_mathjax
-    import pandas as pd
     from nbconvert import HTMLExporter
 
     site = Path(site)
@@ -206,10 +205,9 @@ def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "pa
             page.parent.mkdir(exist_ok=True)
             atomic_write(page, lambda tmp, body=body: tmp.write_text(body, encoding="utf-8"))
             pages.append(page)
-        claims = Path(outputs) / preset / "claims.csv"
-        tables[preset] = pd.read_csv(claims, keep_default_na=False, na_values=[""]) if claims.exists() else None
+        tables[preset] = preset_claims(outputs, [preset]).get(preset)
         sections.append(_preset_section(preset, pages, tables[preset]))
-    figure = _forest_figure({p: t for p, t in tables.items() if t is not None}, site)
+    figure = write_forest({p: t for p, t in tables.items() if t is not None}, site / "forest.png")
     index = site / "index.html"
     text = (
         "<!doctype html><html><head><meta charset='utf-8'><title>paperlib</title>"
@@ -255,19 +253,28 @@ def _preset_section(preset: str, pages: list[Path], claims) -> str:
     return out + f"<table>{head}{''.join(rows)}</table>"
 
 
-def _forest_figure(tables, site: Path) -> str:
-    """The forest plot of the paper's claims at every preset, as ``site``/forest.png ("" if none)."""
+def write_forest(tables, path: Path) -> Path | None:
+    """The forest plot of the paper's claims at every preset of ``tables`` (preset -> claims table), written
+    atomically to ``path`` (a PNG); None where no preset has claims."""
     if not tables:
-        return ""
+        return None
     import matplotlib.pyplot as plt
 
     from ..evidence.claims import PAPER_NOTEBOOKS
     from ..plots.forest import forest
 
     fig = forest({p: t[t["notebook"].isin(PAPER_NOTEBOOKS)] for p, t in tables.items()})
-    fig.savefig(site / "forest.png", dpi=90)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=90, format="png"))
     plt.close(fig)
-    return "forest.png"
+    return Path(path)
+
+
+def preset_claims(outputs: Path, presets: Sequence[str] = ("quick", "paper")) -> dict:
+    """preset -> its committed claims.csv, for the presets that have one."""
+    import pandas as pd
+
+    paths = {p: Path(outputs) / p / "claims.csv" for p in presets}
+    return {p: pd.read_csv(f, keep_default_na=False, na_values=[""]) for p, f in paths.items() if f.exists()}
 
 
 def parameter_drift(base: Path, specs) -> list[str]:
