@@ -168,7 +168,7 @@ def test_readme_is_short_and_its_links_resolve():
     assert (root / "LICENSE").exists() and (root / "CITATION.cff").exists()
 
 
-MACHINE_PATH = r"(?<![\w.~-])/(?:tmp|work|home|root|Users|mnt|var|opt|scratch)/"
+MACHINE_PATH = r"(?<![\w.~+/=-])/(?:tmp|work|home|root|Users|mnt|var|opt|scratch)/"  # not inside base64
 
 
 def test_no_committed_notebook_or_report_names_a_machine_path():

@@ -121,6 +121,7 @@ def test_the_site_opens_in_a_browser_with_its_verdicts_figures_and_equations(smo
     theory = run("--virtual-time-budget=30000", "--dump-dom", (site / presets[0] / "00_theory.html").as_uri()).stdout
     text = re.sub(r"<[^>]+>", "", re.sub(r"(?s)<script.*?</script>", "", theory))
     assert "MathJax" in theory and "$$" not in text and "\\frac" not in text  # typeset, not raw TeX
+    assert "Math Processing Error" not in text and theory.count('class="MathJax"') >= 10
 
 
 def test_the_forest_plot_draws_a_panel_per_claim_with_an_interval():

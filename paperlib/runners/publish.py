@@ -170,8 +170,13 @@ def collect(base: Path) -> list[Path]:
     return out
 
 
-# MathJax 2 from the jupyter-server-mathjax package, copied beside the pages: equations render offline.
+# MathJax 2 from the jupyter-server-mathjax package, copied beside the pages: equations render offline. The
+# package ships the STIX-Web fonts alone, so the output is told to use them (MathJax's default is its TeX fonts).
 MATHJAX_CONFIG = "TeX-AMS-MML_HTMLorMML-full,Safe"
+MATHJAX_FONTS = (
+    '<script type="text/x-mathjax-config">MathJax.Hub.Config({"HTML-CSS": {availableFonts: ["STIX-Web"], '
+    'preferredFont: "STIX-Web", webFont: "STIX-Web", imageFont: null}});</script>'
+)
 
 
 def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "paper")) -> Path:
@@ -201,6 +206,8 @@ def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "pa
             resources = {"metadata": {"path": str(path.parent)}}
             body, _ = exporter.from_notebook_node(nbformat.read(path, as_version=4), resources=resources)
             body = re.sub(r'<script src="https?://[^"]*require[^"]*"></script>', "", body)  # widgets only: none here
+            loader = '<script src="../mathjax/MathJax.js'
+            body = body.replace(loader, MATHJAX_FONTS + loader, 1)
             page = site / preset / f"{path.stem}.html"
             page.parent.mkdir(exist_ok=True)
             atomic_write(page, lambda tmp, body=body: tmp.write_text(body, encoding="utf-8"))
@@ -220,7 +227,7 @@ def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "pa
         "statistic lies on the paper's side of the threshold, is <b>contradicted</b> on the other side, and "
         "<b>undecided</b> when it contains it.</p>"
         + (
-            f'<h2>Every claim, both presets</h2><p><img src="{figure}" alt="forest plot" style="width:100%"></p>'
+            '<h2>Every claim, both presets</h2><p><img src="forest.png" alt="forest plot" style="width:100%"></p>'
             if figure
             else ""
         )
