@@ -196,7 +196,8 @@ def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "pa
     exporter = HTMLExporter(
         template_name="lab", embed_images=True, mathjax_url=f"../mathjax/MathJax.js?config={MATHJAX_CONFIG}"
     )
-    sections, tables = [], {}
+    sections, built = [], []
+    claims = preset_claims(outputs, presets)
     for preset in presets:
         notebooks = sorted((Path(outputs) / preset / "notebooks").glob("*.ipynb"))
         if not notebooks:
@@ -212,9 +213,9 @@ def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "pa
             page.parent.mkdir(exist_ok=True)
             atomic_write(page, lambda tmp, body=body: tmp.write_text(body, encoding="utf-8"))
             pages.append(page)
-        tables[preset] = preset_claims(outputs, [preset]).get(preset)
-        sections.append(_preset_section(preset, pages, tables[preset]))
-    figure = write_forest({p: t for p, t in tables.items() if t is not None}, site / "forest.png")
+        built.append(preset)
+        sections.append(_preset_section(preset, pages, claims.get(preset)))
+    figure = write_forest({p: t for p, t in claims.items() if p in built}, site / "forest.png")
     index = site / "index.html"
     text = (
         "<!doctype html><html><head><meta charset='utf-8'><title>paperlib</title>"
@@ -250,12 +251,10 @@ def _preset_section(preset: str, pages: list[Path], claims) -> str:
             if r.rule == "bootstrap" and r.verdict not in ("not testable", "missing") and r.estimate == r.estimate
             else ""
         )
-        cells = (r.notebook, r.description, r.env_id if isinstance(r.env_id, str) else "", r.verdict, interval)
-        rows.append(
-            "<tr>"
-            + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells[:3])
-            + f'<td class="{html.escape(r.verdict)}">{html.escape(r.verdict)}</td><td>{html.escape(interval)}</td></tr>'
-        )
+        domain = r.env_id if isinstance(r.env_id, str) else ""
+        cells = "".join(f"<td>{html.escape(str(c))}</td>" for c in (r.notebook, r.description, domain))
+        verdict = f'<td class="{html.escape(r.verdict)}">{html.escape(r.verdict)}</td>'
+        rows.append(f"<tr>{cells}{verdict}<td>{html.escape(interval)}</td></tr>")
     head = "<tr><th>notebook</th><th>claim</th><th>domain</th><th>verdict</th><th>estimate [interval] (level)</th></tr>"
     return out + f"<table>{head}{''.join(rows)}</table>"
 
