@@ -464,7 +464,7 @@ def test_committed_report_matches_its_summaries(preset):
     text = (committed_dir / "REPORT.md").read_text()
     for r in b.reset_index().itertuples():
         assert f"| {r.claim_id} | {r.env_id} |" in text and r.verdict in text
-    assert report.headline_markdown(again, preset) in text
+    assert all(section in text for section in report.results_sections(again)), "REPORT.md's results are stale"
     done = progress.completeness(committed_dir)
     assert progress.section_markdown(done) in text, "the report's account of what is missing is stale"
     robust = report.robustness_table(report.load_summaries(committed_dir))
@@ -513,12 +513,14 @@ def test_the_paper_scale_lines_give_a_headline_only_for_a_complete_notebook(tmp_
     ).to_csv(base / "sweep" / "tasks.csv", index=False)
     done = progress.completeness(base)
     table = report.claims_table(report.load_summaries(base))
-    lines = progress.paper_scale_markdown(table, done).splitlines()
-    assert lines[0] == "- **01_accuracy** (paper preset): not complete: 0 of 1 tasks done, 0.0 core-hours so far."
-    assert lines[1].startswith(
+    text = progress.paper_scale_markdown(table, done)
+    lines = {line.split("**")[1]: line for line in text.splitlines() if line[:4] == "- **"}
+    accuracy = "- **01_accuracy** (paper preset): not complete: 0 of 1 tasks done, 0.0 core-hours so far."
+    assert lines["01_accuracy"] == accuracy
+    assert lines["02_planning"].startswith(
         "- **02_planning** (paper preset): not complete: 2 of 3 tasks done, 1.5 core-hours so far"
     )
-    assert lines[1].endswith("results for Cart Pole, Acrobot in outputs/paper/REPORT.md.")
+    assert lines["02_planning"].endswith("results for Cart Pole, Acrobot in outputs/paper/REPORT.md.")
     assert progress.missing_domains(done) == {"02_planning": ["LunarLander-v3"]}
     assert "**02_planning** has no results yet for Lunar Lander" in progress.section_markdown(done)
     (base / "02_planning" / "LunarLander-v3").mkdir()
@@ -527,11 +529,72 @@ def test_the_paper_scale_lines_give_a_headline_only_for_a_complete_notebook(tmp_
     )
     done = progress.completeness(base)
     table = report.claims_table(report.load_summaries(base))
-    complete = f"- **02_planning** (paper preset): {report.headlines(table)['02_planning']}"
-    assert progress.paper_scale_markdown(table, done).splitlines()[1] == complete
+    text = progress.paper_scale_markdown(table, done)
+    runs = int(table.loc[table["notebook"] == "02_planning", "runs"].max())
+    assert f"- **02_planning** (paper preset, {runs} runs per learner)\n\n" in text
+    assert report.results_markdown(table, "02_planning", primary_only=True) in text and "**In short.**" in text
     text = progress.write_report(base, "paper")[1].read_text()
     assert text.index(progress.SECTION) < text.index("## Claims")
     assert "| 02_planning | LunarLander-v3 | written | 0 | 1 |" in text and "| 03_breakout |  | missing |" in text
+
+
+def test_the_readmes_results_tables_say_what_the_paper_presets_claims_csv_says():
+    readme = (repo_root() / "README.md").read_text()
+    block = readme.split(progress.PAPER_BEGIN, 1)[1].split(progress.PAPER_END, 1)[0]
+    table = pd.read_csv(OUTPUTS / "paper" / "claims.csv", keep_default_na=False, na_values=[""])
+    rows = report.primary(table[table["notebook"].isin(["01_accuracy", "02_planning"])])
+    assert len(rows) >= 20
+    lines = block.splitlines()
+    for r in rows.itertuples():
+        row = next(line for line in lines if line.startswith(f"| {r.description} |"))
+        assert f"**{r.verdict}** {report._number(r.estimate)}" in row, (r.claim_id, r.env_id)
+        assert r.units in row
+
+
+def _claim_row(claim_id, env_id, verdict, scope="all episodes", detail="", notebook="02_planning"):
+    return {
+        "notebook": notebook,
+        "claim_id": claim_id,
+        "env_id": env_id,
+        "scope": scope,
+        "description": claim_id.split(".")[1].replace("_", " "),
+        "verdict": verdict,
+        "detail": detail,
+        "rule": "bootstrap",
+        "paper": "a sentence",
+        "estimate": 1.0,
+        "low": 0.5,
+        "high": float("inf"),
+        "level": 0.95,
+        "units": "u",
+    }
+
+
+def test_caveats_name_disagreeing_scopes_a_failed_control_and_an_unconfirmed_win():
+    rows = [
+        _claim_row("accuracy.long_horizon.all", "CartPole-v1", "contradicted", notebook="01_accuracy"),
+        _claim_row("accuracy.long_horizon.second_half", "CartPole-v1", "holds", "second half", notebook="01_accuracy"),
+        _claim_row("accuracy.long_horizon.all", "Acrobot-v1", "holds", notebook="01_accuracy"),
+        _claim_row("accuracy.long_horizon.second_half", "Acrobot-v1", "holds", "second half", notebook="01_accuracy"),
+        _claim_row("planning.multi_beats_td0", "Acrobot-v1", "holds"),
+        _claim_row("planning.multi_beats_best_model_free", "Acrobot-v1", "undecided"),
+        _claim_row(
+            "planning.multi_beats_td0",
+            "LunarLander-v3",
+            "confounded",
+            detail="n = 1 control fails: …; its costliest learned part: reward model",
+        ),
+    ]
+    notes = report.caveats(pd.DataFrame(rows))
+    assert len(notes) == 3
+    assert notes[0].startswith("Cart Pole, long horizon: *contradicted* (all episodes), *holds* (second half)")
+    assert "Lunar Lander: the n = 1 control fails (costliest learned part: reward model)" in notes[1]
+    assert notes[2].startswith("Acrobot: multi beats td0 holds, but multi beats best model free is *undecided*")
+    text = report.results_markdown(pd.DataFrame(rows), "02_planning")
+    assert "**holds** 1 [0.5, ∞]" in text and text.count("*Caveat:*") == 2
+    summary = report.summary_sentences(pd.DataFrame(rows))
+    assert summary.startswith("**Reproduces:** long horizon (Acrobot); multi beats td0 (Acrobot).")
+    assert "**Does not:** long horizon (Cart Pole)." in summary and "multi beats best model free (Acrobot)" in summary
 
 
 def test_accuracy_and_breakout_claims_refuse_duplicates():

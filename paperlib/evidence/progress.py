@@ -15,7 +15,7 @@ from . import report
 DOMAIN_NOTEBOOKS = ("01_accuracy", "02_planning", "05_beyond")
 SWEEP_TABLE = Path("sweep") / "tasks.csv"  # `paperlib sweep`'s status of every task of a preset
 # The notebooks `paperlib sweep` computes at the paper preset, whose paper-scale lines the README gives.
-PAPER_SCALE = ("01_accuracy", "02_planning")
+PAPER_SCALE = ("00_theory", "01_accuracy", "02_planning")
 SECTION = "## What this preset has computed"
 PAPER_BEGIN, PAPER_END = "<!-- paper-headlines:begin -->", "<!-- paper-headlines:end -->"
 
@@ -86,15 +86,21 @@ def write_report(base: str | Path, preset: str) -> tuple[pd.DataFrame, Path]:
 
 
 def paper_scale_markdown(table: pd.DataFrame, done: pd.DataFrame) -> str:
-    """The README's paper-preset lines: a notebook's headline once its summaries are written for every
-    domain, else how much of its sweep is done (``table``, ``done``: the claims and ``completeness``
-    of outputs/paper/)."""
+    """The README's paper-preset results: a notebook's results table (``report.results_markdown``) once its
+    summaries are written for every domain, else how much of its sweep is done, and the three-sentence
+    summary of the complete ones (``table``, ``done``: the claims and ``completeness`` of outputs/paper/)."""
     lines = []
-    text = report.headlines(table)
+    complete = []
     for notebook in PAPER_SCALE:
         rows = done[done["notebook"] == notebook]
         if (rows["summaries"] == "written").all():
-            lines.append(f"- **{notebook}** (paper preset): {text[notebook]}")
+            t = table[table["notebook"] == notebook]
+            runs = f", {int(t['runs'].max())} runs per learner" if (t["rule"] == "bootstrap").any() else ""
+            results = report.results_markdown(table, notebook, primary_only=True)
+            lines.append(f"- **{notebook}** (paper preset{runs})" + (f": {results}" if "\n" not in results else ""))
+            if "\n" in results:
+                lines += ["", results, ""]
+            complete.append(notebook)
             continue
         written = [label(d) for d in rows.loc[rows["summaries"] == "written", "domain"]]
         progress = (
@@ -105,6 +111,14 @@ def paper_scale_markdown(table: pd.DataFrame, done: pd.DataFrame) -> str:
         )
         where = f"; results for {', '.join(written)} in outputs/paper/REPORT.md" if written else ""
         lines.append(f"- **{notebook}** (paper preset): not complete: {progress}{where}.")
+    if complete:
+        lines += ["**In short.** " + report.summary_sentences(table[table["notebook"].isin(complete)])]
+    if "core-hours" in done and done["core-hours"].notna().any():
+        lines += [
+            "",
+            f"Computed with `paperlib sweep`: {done['core-hours'].sum():.0f} core-hours of tasks "
+            "(`outputs/paper/sweep/tasks.csv`), every block committed ([docs/sweep.md](docs/sweep.md)).",
+        ]
     return "\n".join(lines)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Mapping
 
@@ -11,7 +12,7 @@ from ..config import PRESETS, NotebookSpec
 from ..domains import label
 from ..util.provenance import package_versions
 from ..util.results import atomic_write, read_meta, save_csv
-from . import claims, previous_rules
+from . import claims, previous_rules, stats
 
 # The per-unit summaries each notebook writes (in its folder, or in each domain's subfolder), by table name.
 SUMMARIES: dict[str, dict[str, str]] = {
@@ -218,6 +219,138 @@ def headlines(table: pd.DataFrame) -> dict[str, str]:
     return out
 
 
+# A claim's other scopes or readings: the same claim, its rows side by side.
+_VARIANT = re.compile(r"\.(all|second_half|reading_b)$")
+# A claim beaten by a stronger comparison on the same data: (the weaker claim, the stronger one).
+_STRONGER = (
+    ("planning.multi_beats_td0", "planning.multi_beats_best_model_free"),
+    ("planning.one_step_best_beats_td0", "planning.one_step_best_beats_best_model_free"),
+)
+
+
+def _number(x: float) -> str:
+    return "−∞" if x == float("-inf") else "∞" if x == float("inf") else f"{x:.3g}".replace("-", "−")
+
+
+def _verdict_cell(r) -> str:
+    """A claim row's verdict with its estimate and interval (and the interval's level where not 95%)."""
+    if r.verdict in ("not testable", "missing") or pd.isna(r.estimate):
+        return f"*{r.verdict}*"
+    if r.rule == "exact":
+        return f"**{r.verdict}** {_number(r.estimate)}"
+    level = "" if abs(r.level - stats.LEVEL) < 1e-9 else f" ({r.level:.1%})"
+    return f"**{r.verdict}** {_number(r.estimate)} [{_number(r.low)}, {_number(r.high)}]{level}"
+
+
+def _short(text: str, width: int = 90) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= width else text[: width - 1].rsplit(" ", 1)[0] + " …"
+
+
+def primary(table: pd.DataFrame) -> pd.DataFrame:
+    """The paper's claims in their primary scope: the all-episodes AUC, reading A; none marked as not the paper's."""
+    return table[
+        ~table["claim_id"].str.contains(r"\.(?:second_half|reading_b)$")
+        & ~table["paper"].fillna("").str.startswith(claims.BEYOND_NOTE)
+    ]
+
+
+def results_markdown(table: pd.DataFrame, notebook: str, primary_only: bool = False) -> str:
+    """One notebook's results table: a row per claim (and scope; with ``primary_only``, the primary scope
+    alone) with the paper's sentence, the units of its statistic and, per domain, the verdict with its
+    estimate and interval; then the caveats its data raise (``caveats``, over every scope)."""
+    everything = table[table["notebook"] == notebook]
+    t = primary(everything) if primary_only else everything
+    if t.empty:
+        return ""
+    if (t["rule"] == "exact").all():
+        ok = int((t["verdict"] == "holds").sum())
+        return f"{ok} of {len(t)} exact checks of the derivations hold."
+    domains = list(dict.fromkeys(t["env_id"]))
+    head = ["claim (as tested)", "the paper", "units", *[label(d) if d else "" for d in domains]]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for _, rows in t.groupby("claim_id", sort=False):
+        first = rows.iloc[0]
+        scope, description = first["scope"], first["description"]
+        named = scope in ("all episodes", "held-out episodes") or scope.split()[0] in description
+        scope = "" if named else f" ({scope})"
+        by = {r.env_id: _verdict_cell(r) for r in rows.itertuples()}
+        cells = [f"{first['description']}{scope}", _short(first["paper"]), str(first.get("units", "") or "")]
+        row = [c.replace("|", "\\|").replace("\n", " ") for c in [*cells, *(by.get(d, "") for d in domains)]]
+        lines.append("| " + " | ".join(row) + " |")
+    notes = caveats(everything)
+    return "\n".join(lines) + ("\n\n" + "\n".join(f"*Caveat:* {c}" for c in notes) if notes else "")
+
+
+def caveats(table: pd.DataFrame) -> list[str]:
+    """What a reader could misread in a claims table, found in its data: a claim whose scopes or readings
+    disagree on a domain; a model-based verdict whose n = 1 control failed there; a win over TD(0) that a
+    stronger comparison on the same data does not confirm."""
+    out = []
+    t = table.assign(base=table["claim_id"].str.replace(_VARIANT, "", regex=True))
+    for (_, env_id), rows in t.groupby(["base", "env_id"], sort=False):
+        if rows["verdict"].nunique() > 1:
+            where = ", ".join(f"*{r.verdict}* ({r.scope})" for r in rows.itertuples())
+            out.append(f"{label(env_id)}, {rows.iloc[0]['description']}: {where}.")
+    failed = t[t["detail"].fillna("").str.contains("n = 1 control fails")]
+    for env_id, rows in failed.groupby("env_id", sort=False):
+        part = rows.iloc[0]["detail"].split("costliest learned part: ")[-1]
+        out.append(
+            f"{label(env_id)}: the n = 1 control fails (costliest learned part: {part}), so its comparisons of a "
+            "model-based critic with model-free learning measure the learned parts as well as the model."
+        )
+    for weaker, stronger in _STRONGER:
+        for env_id, rows in t[t["claim_id"].isin([weaker, stronger])].groupby("env_id", sort=False):
+            v = dict(zip(rows["claim_id"], rows["verdict"]))
+            if v.get(weaker) == "holds" and v.get(stronger) not in (None, "holds"):
+                w = rows.set_index("claim_id")
+                out.append(
+                    f"{label(env_id)}: {w.loc[weaker, 'description']} holds, but {w.loc[stronger, 'description']} is "
+                    f"*{v[stronger]}*: the win is not shown against the best model-free learner."
+                )
+    return out
+
+
+INFINITE_TEXT = (
+    "An interval's bound of −∞ or ∞: in more than a tail's share of the bootstrap resamples the units had no "
+    "spread (at 5 runs, or where many runs score alike), so the interval is unbounded on that side and the claim "
+    "cannot hold, or be contradicted, on that side. A level other than 95% is printed beside its interval: a best "
+    "of several learners, its bounds Bonferroni-corrected for the choice."
+)
+
+
+def results_sections(table: pd.DataFrame) -> list[str]:
+    """Each notebook of the paper with a results table: a heading line, then its table."""
+    out = []
+    for notebook in claims.PAPER_NOTEBOOKS:
+        text = results_markdown(table, notebook)
+        if text:
+            out += [f"**{notebook}**", text]
+    return out
+
+
+def summary_sentences(table: pd.DataFrame) -> str:
+    """Three sentences: what reproduces (holds), what does not (contradicted), what this preset cannot tell
+    (undecided, confounded, not testable), each of the paper's claims with its domains, in its primary
+    scope (the all-episodes AUC, reading A)."""
+
+    rows_of = primary(table)
+    rows_of = rows_of[rows_of["rule"] == "bootstrap"]
+
+    def listed(verdicts: tuple[str, ...]) -> str:
+        rows = rows_of[rows_of["verdict"].isin(verdicts)]
+        parts = []
+        for _, g in rows.groupby("claim_id", sort=False):
+            where = ", ".join(label(d) for d in g["env_id"] if d)
+            parts.append(g.iloc[0]["description"] + (f" ({where})" if where else ""))
+        return "; ".join(parts) if parts else "none"
+
+    return (
+        f"**Reproduces:** {listed(('holds',))}. **Does not:** {listed(('contradicted',))}. "
+        f"**Cannot be told at this preset:** {listed(('undecided', 'confounded', 'not testable'))}."
+    )
+
+
 def headline_markdown(table: pd.DataFrame, preset: str) -> str:
     """The headlines as a markdown list, one line per notebook."""
     marks = {
@@ -328,9 +461,15 @@ def markdown(
         "Asadi, Cater, Misra & Littman (2018), *Towards a Simple Approach to Multi-step Model-based RL*. "
         "Written by `notebooks/04_report.ipynb` from the summaries the other notebooks wrote; "
         "every claim's statistic and rule are in `paperlib/evidence/claims/`.",
-        "## Headlines",
-        headline_markdown(pd.concat([table, beyond]), preset),
-        "Verdicts: " + ", ".join(f"{v} {counts.get(v, 0)}" for v in claims.VERDICTS) + ". " + RULE_TEXT,
+        "## Results",
+        *results_sections(table),
+        "**In short.** " + summary_sentences(table),
+        "Verdicts: "
+        + ", ".join(f"{v} {counts.get(v, 0)}" for v in claims.VERDICTS)
+        + ". "
+        + RULE_TEXT
+        + " "
+        + INFINITE_TEXT,
         "## Claims",
         _md_table(verdict_table(table)),
     ]

@@ -46,6 +46,7 @@ COLUMNS = [
     "scope",
     "description",
     "statistic",
+    "units",
     "unit",
     "direction",
     "threshold",
@@ -205,6 +206,7 @@ class Claim:
     description: str  # the claim as tested here
     statistic: str  # computed once per unit
     unit: str  # what the interval resamples
+    units: str = ""  # what the statistic is measured in, as a reader is told it
     direction: str  # ">" or "<": the side of ``threshold`` the paper's claim puts the statistic on
     measure: Callable[[Tables], dict[str, Sample | BestOf | Crossed]] = field(repr=False)
     reads: tuple[str, ...] = ()  # the summary tables ``measure`` reads
@@ -231,6 +233,7 @@ class Claim:
             "scope": self.scope,
             "description": self.description,
             "statistic": self.statistic,
+            "units": self.units,
             "unit": self.unit,
             "direction": self.direction,
             "threshold": self.threshold,

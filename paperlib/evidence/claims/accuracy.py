@@ -11,6 +11,7 @@ import pandas as pd
 from ..verdicts import Claim, Sample, wide
 
 SCOPES = ("all episodes", "second half")  # the paper's AUC, and the episodes after the midpoint
+LOG_RATIO = "ln(one-step / multi-step error AUC)"  # > 0: the multi-step model is the more accurate
 SHORT_OVER = 4  # Acrobot's "short horizons": 2 <= h <= H // SHORT_OVER
 
 
@@ -62,6 +63,7 @@ def _accuracy(scope: str) -> tuple[Claim, ...]:
             description="multi-step more accurate at long horizons (h > H/2)",
             statistic="mean over h > H/2 of log(AUC one-step / AUC multi-step)",
             unit="run",
+            units=LOG_RATIO,
             direction=">",
             measure=lambda t: _log_ratio(t["auc_runs"], scope, long_horizons),
             reads=("auc_runs",),
@@ -75,6 +77,7 @@ def _accuracy(scope: str) -> tuple[Claim, ...]:
             description="Acrobot: one-step more accurate at short horizons (2 <= h <= H/4)",
             statistic="mean over 2 <= h <= H/4 of log(AUC one-step / AUC multi-step)",
             unit="run",
+            units=LOG_RATIO,
             direction="<",
             measure=lambda t: _log_ratio(t["auc_runs"], scope, short_horizons, ("Acrobot-v1",)),
             reads=("auc_runs",),

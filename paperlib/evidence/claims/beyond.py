@@ -10,7 +10,7 @@ import numpy as np
 
 from ..verdicts import BestOf, Claim, Sample, Tables, wide
 from .accuracy import SCOPES, long_horizons
-from .planning import BEST_WHY, Learners, every, mean_difference, planning_learners
+from .planning import BEST_WHY, RETURN_AUC, Learners, every, mean_difference, planning_learners
 
 BEYOND_NOTE = "[not the paper's claim]"
 _LOSS_SENTENCE = (
@@ -65,12 +65,15 @@ def _positions_widen(t: Tables) -> dict[str, Sample]:
     return out
 
 
-def _beyond_accuracy_claim(*, claim_id: str, measure: Callable[[Tables], dict[str, Sample]], **fields) -> Claim:
+def _beyond_accuracy_claim(
+    *, claim_id: str, measure: Callable[[Tables], dict[str, Sample]], units: str = "ln(error AUC ratio)", **fields
+) -> Claim:
     """A claim on 05's per-run accuracy AUCs ("auc_runs": 01's columns plus observe)."""
     return Claim(
         claim_id=f"beyond.{claim_id}",
         notebook="05_beyond",
         unit="run",
+        units=units,
         direction=">",
         measure=measure,
         reads=("auc_runs",),
@@ -120,6 +123,7 @@ def _beyond_planning_claim(
         notebook="05_beyond",
         paper=paper,
         unit="run",
+        units=RETURN_AUC,
         direction=">",
         measure=_beyond_planning(critics, evidence),
         reads=("planning_auc_runs",),
@@ -152,6 +156,7 @@ BEYOND = (
         description="the multi-step model's long-horizon advantage over one-step is larger under positions than full",
         statistic="log(AUC one-step / AUC multi-step) over h > H/2, positions minus full",
         measure=_positions_widen,
+        units="difference of ln(error AUC ratio)",
         why="01's long-horizon statistic, per run under each setting; the theory predicts partial observability "
         "favours the direct multi-step predictor",
     ),

@@ -82,6 +82,7 @@ def _breakout_claim(
     paper: str = BREAKOUT_SENTENCE,
     compares: bool = True,
     why: str = "",
+    units: str = "ln(error ratio)",
 ) -> Claim:
     """A claim on per (seed, held-out episode) means of ``value`` over sets of horizons; a claim that
     ``compares`` the two models is not testable unless every seed of both passes ``trained_check``."""
@@ -121,6 +122,7 @@ def _breakout_claim(
         description=description,
         statistic=statistic,
         unit="seed x held-out episode",
+        units=units,
         direction=">",
         measure=measure,
         reads=("episode_errors",),
@@ -157,6 +159,7 @@ BREAKOUT = (
         description="multi-step error grows less from h = 1 to h = n than one-step (absolute growth)",
         statistic="[(one-step(n) - one-step(1)) - (multi-step(n) - multi-step(1))] / copy-last(n)",
         per_unit=_grows_slowly,
+        units="copy-last's error at h = n",
         why=(_grows_slowly.__doc__ or "").replace("\n    ", " ") + "; " + _GATE_WHY,
     ),
     _breakout_claim(
@@ -164,6 +167,7 @@ BREAKOUT = (
         description="multi-step predictions put the paddle closer to where it is (h > n/2)",
         statistic="mean over h > n/2 of one-step minus multi-step paddle error (native pixels)",
         per_unit=_paddle_closer,
+        units="native pixels",
         value="paddle_error",
         paper=OBJECTS_SENTENCE,
         why=_GATE_WHY,
@@ -173,6 +177,7 @@ BREAKOUT = (
         description="multi-step predictions find the ball more often (within 4 native pixels, h > n/2)",
         statistic="mean over h > n/2 of multi-step minus one-step fraction of true balls found within 4 px",
         per_unit=_ball_found_more,
+        units="fraction of balls",
         value="ball_found_rate",
         paper=OBJECTS_SENTENCE,
         why="a ball counts only near its true position (breakout.objects.FOUND_WITHIN), so copying the last frame "

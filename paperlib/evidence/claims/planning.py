@@ -11,6 +11,7 @@ import pandas as pd
 
 from ..verdicts import BestOf, Claim, Sample, Tables, derived, wide
 
+RETURN_AUC = "mean return per episode"  # the paper's area under the return curve, per episode
 SMALL_PLANNING_HORIZON = 3  # "small values of horizon" in planning: n <= 3
 
 
@@ -169,6 +170,7 @@ def _planning_claim(
         claim_id=f"planning.{claim_id}",
         notebook="02_planning",
         unit="run",
+        units=RETURN_AUC,
         measure=_planning(critics, evidence),
         reads=("auc_runs",),
         **fields,
