@@ -9,7 +9,7 @@ from typing import Mapping
 import pandas as pd
 
 from ..config import PRESETS, NotebookSpec
-from ..domains import label
+from ..domains import DOMAINS, label
 from ..util.provenance import package_versions
 from ..util.results import atomic_write, read_meta, save_csv
 from . import claims, previous_rules, stats
@@ -202,7 +202,7 @@ def headlines(table: pd.DataFrame) -> dict[str, str]:
                 continue
             by: dict[str, list[str]] = {}
             for r in rows.itertuples():
-                by.setdefault(r.verdict, []).append(label(r.env_id) if r.env_id else "")
+                by.setdefault(r.verdict, []).append(label(r.env_id) if r.env_id in DOMAINS else "")
             where = "; ".join(f"{v} on {', '.join(ds)}" if all(ds) else v for v, ds in by.items())
             text = rows.iloc[0]["description"]
             parts.append(f"{text[0].upper()}{text[1:]} — {where}")
