@@ -7,6 +7,7 @@ import pytest
 from paperlib.config import repo_root
 from paperlib.evidence import claims, previous_rules, progress, report
 from paperlib.evidence.stats import bootstrap_ci, iqm, performance_profile, stratified_iqm_ci
+from paperlib.evidence.verdicts import decide
 from paperlib.runners import provenance
 from paperlib.runners.cli import readme_notes
 
@@ -594,7 +595,8 @@ def test_caveats_name_disagreeing_scopes_a_failed_control_and_an_unconfirmed_win
     assert "**holds** 1 [0.5, ∞]" in text and text.count("*Caveat:*") == 2
     summary = report.summary_sentences(pd.DataFrame(rows))
     assert summary.startswith("**Reproduces:** long horizon (Acrobot); multi beats td0 (Acrobot).")
-    assert "**Does not:** long horizon (Cart Pole)." in summary and "multi beats best model free (Acrobot)" in summary
+    assert "**Does not:** long horizon (Cart Pole); equal within the claim's margin: none." in summary
+    assert "multi beats best model free (Acrobot)" in summary
 
 
 def test_accuracy_and_breakout_claims_refuse_duplicates():
@@ -604,3 +606,15 @@ def test_accuracy_and_breakout_claims_refuse_duplicates():
     e = crossed_breakout(**PAPER_LIKE)
     with pytest.raises(ValueError, match="appears twice"):
         claims.evaluate("03_breakout", {"episode_errors": pd.concat([e, e.head(1)])})
+
+
+def test_equivalence_is_found_without_an_effect_and_rarely_given_at_the_margin():
+    """A mean difference of 50 units (SD 1) with margin 0.5: with no effect the interval lies within ±0.5
+    in most data sets; at an effect of exactly the margin, equivalence is given in at most about 5%."""
+    rng = np.random.default_rng(11)
+    found = {0.0: 0, 0.5: 0}
+    for effect in found:
+        for i in range(DATASETS):
+            res = claims.Sample(rng.normal(effect, 1.0, 50), margin=0.5).interval(i, resamples=2000)
+            found[effect] += decide(res.low, res.high, ">", 0.0, 0.5) == "equivalent"
+    assert found[0.0] / DATASETS >= 0.8 and found[0.5] / DATASETS <= 0.06, found

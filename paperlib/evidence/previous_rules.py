@@ -250,6 +250,28 @@ _RULES = {"01_accuracy": _accuracy, "02_planning": _planning, "03_breakout": _br
 _READS = {"01_accuracy": "auc_runs", "02_planning": "auc_runs", "03_breakout": "episode_errors"}
 
 
+NO_EQUIVALENCE = "three verdicts: no equivalence margin"
+NO_EQUIVALENCE_WHY = (
+    "an interval inside a small margin around zero (the two learners or models equal within it) read as undecided, "
+    "like an interval too wide to tell anything; the margin was added after the paper preset's results were seen"
+)
+
+
+def before_equivalence(table: pd.DataFrame) -> pd.DataFrame:
+    """Today's *equivalent* rows under the rule before the equivalence margin: *undecided*."""
+    rows = table[table["verdict"] == "equivalent"]
+    return pd.DataFrame(
+        {
+            "claim_id": rows["claim_id"],
+            "env_id": rows["env_id"],
+            "rule": NO_EQUIVALENCE,
+            "verdict": "undecided",
+            "why": NO_EQUIVALENCE_WHY,
+        },
+        columns=COLUMNS,
+    )
+
+
 def previous_verdicts(notebook: str, tables: Tables) -> pd.DataFrame:
     """The verdicts of the rules ``notebook``'s claims replaced, on today's ``tables``: one row per
     (today's claim_id, domain, old rule), with the reason it was replaced (``why``)."""

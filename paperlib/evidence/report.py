@@ -155,7 +155,7 @@ def rule_changes(summaries: Mapping[str, Mapping[str, pd.DataFrame]], table: pd.
     """The verdicts of the rules the claims replaced, beside today's verdict for the same claim and
     domain, and why each rule was replaced."""
     parts = [previous_rules.previous_verdicts(nb, summaries.get(nb, {})) for nb in claims.NOTEBOOKS]
-    parts = [p for p in parts if len(p)]
+    parts = [p for p in [*parts, previous_rules.before_equivalence(table)] if len(p)]
     if not parts:
         return pd.DataFrame()
     old = pd.concat(parts, ignore_index=True)
@@ -330,7 +330,8 @@ def results_sections(table: pd.DataFrame) -> list[str]:
 
 
 def summary_sentences(table: pd.DataFrame) -> str:
-    """Three sentences: what reproduces (holds), what does not (contradicted), what this preset cannot tell
+    """Three sentences: what reproduces (holds), what does not (contradicted, or equivalent: no difference of
+    the margin's size either way), what this preset cannot tell
     (undecided, confounded, not testable), each of the paper's claims with its domains, in its primary
     scope (the all-episodes AUC, reading A)."""
 
@@ -346,7 +347,8 @@ def summary_sentences(table: pd.DataFrame) -> str:
         return "; ".join(parts) if parts else "none"
 
     return (
-        f"**Reproduces:** {listed(('holds',))}. **Does not:** {listed(('contradicted',))}. "
+        f"**Reproduces:** {listed(('holds',))}. **Does not:** {listed(('contradicted',))}; equal within the "
+        f"claim's margin: {listed(('equivalent',))}. "
         f"**Cannot be told at this preset:** {listed(('undecided', 'confounded', 'not testable'))}."
     )
 
@@ -436,7 +438,9 @@ RULE_TEXT = (
     "studentized bootstrap over runs; an intersection-union of such bounds where the best of several "
     "learners is compared, Bonferroni-corrected for that choice; a two-factor bootstrap over training "
     "seeds and held-out episodes for Breakout) lies on the paper's side of zero, is *contradicted* when it "
-    "lies on the other side, and is *undecided* otherwise; it is *not testable* with fewer than "
+    "lies on the other side, is *equivalent* when it lies within the claim's margin around zero (the `margin` "
+    "column: error AUCs within 10% of each other, return AUCs within 5% of |TD(0)'s|), and is *undecided* "
+    "otherwise; it is *not testable* with fewer than "
     f"{claims.MIN_UNITS} units, no spread, or a failed gate (Breakout's comparisons need both models "
     "trained), and *missing* where the notebook's results are absent. The theory notebook's claims are "
     "exact checks: the largest or smallest value against a tolerance (estimate = interval = that value)."

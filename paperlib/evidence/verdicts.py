@@ -21,6 +21,10 @@ paper's side of the threshold (zero), is *contradicted* when it lies on the othe
 * ``Crossed`` — units are (training seed, held-out episode) pairs of a crossed design: the
   two-factor studentized bootstrap over seeds and episodes (``stats.crossed_bounds``).
 
+*Equivalent*: a claim whose evidence states a margin δ (a difference too small to matter, fixed with the
+claim: ``claims.accuracy.MARGIN``, ``claims.planning.MARGIN_OF_TD0``) and whose interval lies within ±δ of
+the threshold.
+
 *Not testable*: fewer than ``MIN_UNITS`` units, a statistic equal on every unit (no spread to
 estimate), or a gate the claim names (Breakout: both models trained). Rule "exact" (the theory
 notebook's exact arithmetic): the largest (or smallest) value over the units against a tolerance.
@@ -38,7 +42,7 @@ import pandas as pd
 from .stats import LEVEL, RESAMPLES, crossed_bounds, resample_counts, seed_of, studentized_bounds
 
 MIN_UNITS = 3  # fewer units give no interval estimate
-VERDICTS = ("holds", "undecided", "contradicted", "confounded", "not testable", "missing")
+VERDICTS = ("holds", "equivalent", "undecided", "contradicted", "confounded", "not testable", "missing")
 COLUMNS = [
     "notebook",
     "claim_id",
@@ -50,6 +54,7 @@ COLUMNS = [
     "unit",
     "direction",
     "threshold",
+    "margin",
     "rule",
     "method",
     "level",
@@ -80,10 +85,12 @@ class Interval:
 
 @dataclass(frozen=True)
 class Sample:
-    """The statistic's value per unit; the estimate is their mean (studentized bootstrap)."""
+    """The statistic's value per unit; the estimate is their mean (studentized bootstrap). ``margin``: the
+    equivalence margin δ its claim states (None: no equivalence verdict)."""
 
     values: np.ndarray
     detail: str = ""
+    margin: float | None = None
 
     def interval(self, seed: int, resamples: int = RESAMPLES) -> Interval | str:
         v = np.asarray(self.values, dtype=float)
@@ -266,9 +273,11 @@ class Claim:
                 "verdict": "not testable",
                 "holds": False,
             }
-        verdict = decide(res.low, res.high, self.direction, self.threshold)
+        margin = getattr(ev, "margin", None)
+        verdict = decide(res.low, res.high, self.direction, self.threshold, margin)
         return {
             **self._base(env_id, res.detail or ev.detail),
+            "margin": np.nan if margin is None else margin,
             "method": res.method,
             "level": res.level,
             "estimate": res.estimate,
@@ -285,10 +294,16 @@ def _units(ev) -> int:
     return int(np.isfinite(v).sum())
 
 
-def decide(low: float, high: float, direction: str, threshold: float) -> str:
+def decide(low: float, high: float, direction: str, threshold: float, margin: float | None = None) -> str:
     """The rule: holds when the interval lies on the paper's side of the threshold (an infinite bound
-    is on neither side)."""
+    is on neither side), contradicted when it lies on the other side; else *equivalent* when the claim
+    states a margin δ and the interval lies within threshold ± δ (no difference of that size either
+    way: at an effect of δ the upper bound falls below it in at most 2.5% of data sets), else undecided."""
     above, below = low > threshold, high < threshold
     if direction == ">":
-        return "holds" if above else "contradicted" if below else "undecided"
-    return "holds" if below else "contradicted" if above else "undecided"
+        verdict = "holds" if above else "contradicted" if below else "undecided"
+    else:
+        verdict = "holds" if below else "contradicted" if above else "undecided"
+    if verdict == "undecided" and margin is not None and threshold - margin < low and high < threshold + margin:
+        return "equivalent"
+    return verdict

@@ -13,6 +13,7 @@ from . import style
 
 VERDICT_COLOURS = {
     "holds": "#009e73",
+    "equivalent": "#0072b2",
     "contradicted": "#d55e00",
     "undecided": "#7f7f7f",
     "confounded": "#e69f00",

@@ -220,7 +220,7 @@ def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "pa
         "<!doctype html><html><head><meta charset='utf-8'><title>paperlib</title>"
         "<style>body{font-family:sans-serif;max-width:70em;margin:auto;padding:1em}"
         "table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:0.2em 0.5em}"
-        ".holds{color:#00734d}.contradicted{color:#b04500}.undecided{color:#555}</style></head><body>"
+        ".holds{color:#00734d}.equivalent{color:#005a8c}.contradicted{color:#b04500}.undecided{color:#555}</style></head><body>"
         "<h1>paperlib</h1><p>A reproduction of Asadi, Cater, Misra &amp; Littman (2018), <i>Towards a Simple "
         "Approach to Multi-step Model-based Reinforcement Learning</i>: every claim of the paper tested at two "
         "presets, with the executed notebooks that computed it. A claim <b>holds</b> when the interval of its "

@@ -11,6 +11,8 @@ import pandas as pd
 from ..verdicts import Claim, Sample, wide
 
 SCOPES = ("all episodes", "second half")  # the paper's AUC, and the episodes after the midpoint
+# Equivalence: error AUCs within 10% of each other, ln(1.1) on the log-ratio scale.
+MARGIN = float(np.log(1.1))
 LOG_RATIO = "ln(one-step / multi-step error AUC)"  # > 0: the multi-step model is the more accurate
 SHORT_OVER = 4  # Acrobot's "short horizons": 2 <= h <= H // SHORT_OVER
 
@@ -30,7 +32,7 @@ def _log_ratio(
             out[env_id] = Sample(np.array([]), f"no horizon in range at H = {H}")
             continue
         ratio = np.log(w["one_step"][hs].to_numpy() / w["multi_step"][hs].to_numpy()).mean(1)
-        out[env_id] = Sample(ratio, f"horizons {hs[0]}..{hs[-1]} of H = {H}")
+        out[env_id] = Sample(ratio, f"horizons {hs[0]}..{hs[-1]} of H = {H}", MARGIN)
     return out
 
 

@@ -9,7 +9,7 @@ from typing import Callable
 import numpy as np
 
 from ..verdicts import BestOf, Claim, Sample, Tables, wide
-from .accuracy import SCOPES, long_horizons
+from .accuracy import MARGIN, SCOPES, long_horizons
 from .planning import BEST_WHY, RETURN_AUC, Learners, every, mean_difference, planning_learners
 
 BEYOND_NOTE = "[not the paper's claim]"
@@ -45,7 +45,7 @@ def _model_log_ratio(worse: str, better: str, observe: str, horizons: Callable[[
             hs = [h for h in horizons(H) if h in set(a["horizon"])]
             w = wide(a[a["horizon"].isin(hs)], ["run"], ["model", "horizon"], "auc", f"auc_runs of {env_id}")
             ratio = np.log(w[worse][hs].to_numpy() / w[better][hs].to_numpy()).mean(1)
-            out[env_id] = Sample(ratio, f"{observe} observations, horizons {hs[0]}..{hs[-1]} of H = {H}")
+            out[env_id] = Sample(ratio, f"{observe} observations, horizons {hs[0]}..{hs[-1]} of H = {H}", MARGIN)
         return out
 
     return measure
@@ -61,7 +61,7 @@ def _positions_widen(t: Tables) -> dict[str, Sample]:
         if len(a) != len(b) or not len(a):
             out[env_id] = Sample(np.array([]), "needs both observation settings for every run")
             continue
-        out[env_id] = Sample(a - b, "runs paired by seed: positions minus full")
+        out[env_id] = Sample(a - b, "runs paired by seed: positions minus full", MARGIN)
     return out
 
 

@@ -11,6 +11,8 @@ import pandas as pd
 
 from ..verdicts import BestOf, Claim, Sample, Tables, derived, wide
 
+# Equivalence: two learners' return AUCs within 5% of |TD(0)'s mean AUC| on the domain.
+MARGIN_OF_TD0 = 0.05
 RETURN_AUC = "mean return per episode"  # the paper's area under the return curve, per episode
 SMALL_PLANNING_HORIZON = 3  # "small values of horizon" in planning: n <= 3
 
@@ -32,6 +34,12 @@ class Learners:
 
     def by_n(self, critic: str, horizons: list[int], name: str) -> dict[str, np.ndarray]:
         return {f"{name} n={n}": self.runs(critic, n) for n in horizons}
+
+    def margin(self) -> float | None:
+        """The equivalence margin of a difference of return AUCs: MARGIN_OF_TD0 of |TD(0)'s mean AUC|."""
+        if not self.has("model_free"):
+            return None
+        return MARGIN_OF_TD0 * abs(float(np.nanmean(self.runs("model_free", 0))))
 
     def model_free(self) -> dict[str, np.ndarray]:
         """Every model-free learner: TD(0) and the n-step return at each of its horizons."""
@@ -95,7 +103,7 @@ def mean_difference(a: str, b: str, scope: Callable[[str, list[int]], list[int]]
             return Sample(np.array([]), "no horizon in scope")
         other = (lambda n: learners.runs("model_free", 0)) if b == "model_free" else (lambda n: learners.runs(b, n))
         diff = np.mean([learners.runs(a, n) - other(n) for n in hs], axis=0)
-        return Sample(diff, f"horizons {hs}")
+        return Sample(diff, f"horizons {hs}", learners.margin())
 
     return evidence
 
@@ -140,7 +148,7 @@ def _model_inverted_u(env_id: str, learners: Learners) -> Sample:
     if len(hs) < 3:
         return Sample(np.array([]), "needs at least 3 horizons of both the multi-step critic and the n-step return")
     diff = _curvature(learners, "multi_step", hs) - _curvature(learners, "model_free_nstep", hs)
-    return Sample(diff, f"interior n = {hs[1:-1]}; ends n = {hs[0]}, {hs[-1]}")
+    return Sample(diff, f"interior n = {hs[1:-1]}; ends n = {hs[0]}, {hs[-1]}", learners.margin())
 
 
 _PLANNING_SENTENCE = (
