@@ -112,4 +112,4 @@ def test_the_report_gives_the_beyond_claims_a_section_of_their_own(beyond_run, t
     paper_part, beyond_part = text.split("## Beyond the paper (not its claims)")
     assert "beyond." not in paper_part.split("## Claims")[1]
     assert "beyond.oracle_beats_td0" in beyond_part
-    assert "05_beyond** (smoke preset, beyond the paper: not its claims)" in text
+    assert report.results_markdown(table, "05_beyond") in beyond_part  # its results table, claim by claim

@@ -487,6 +487,7 @@ def markdown(
             "Algorithm 1's model), and whether partial observability changes the answer. Verdicts: "
             + ", ".join(f"{v} {counts.get(v, 0)}" for v in claims.VERDICTS)
             + ".",
+            results_markdown(beyond, "05_beyond"),
             _md_table(verdict_table(beyond)),
         ]
     side = protocols_side_by_side(table, robust if robust is not None else pd.DataFrame())
