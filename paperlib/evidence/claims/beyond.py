@@ -9,8 +9,8 @@ from typing import Callable
 import numpy as np
 
 from ..verdicts import BestOf, Claim, Sample, Tables, wide
-from .accuracy import SCOPES, long_horizons
-from .planning import BEST_WHY, Learners, every, mean_difference, planning_learners
+from .accuracy import MARGIN, SCOPES, long_horizons
+from .planning import BEST_WHY, RETURN_AUC, Learners, every, mean_difference, planning_learners
 
 BEYOND_NOTE = "[not the paper's claim]"
 _LOSS_SENTENCE = (
@@ -45,7 +45,7 @@ def _model_log_ratio(worse: str, better: str, observe: str, horizons: Callable[[
             hs = [h for h in horizons(H) if h in set(a["horizon"])]
             w = wide(a[a["horizon"].isin(hs)], ["run"], ["model", "horizon"], "auc", f"auc_runs of {env_id}")
             ratio = np.log(w[worse][hs].to_numpy() / w[better][hs].to_numpy()).mean(1)
-            out[env_id] = Sample(ratio, f"{observe} observations, horizons {hs[0]}..{hs[-1]} of H = {H}")
+            out[env_id] = Sample(ratio, f"{observe} observations, horizons {hs[0]}..{hs[-1]} of H = {H}", MARGIN)
         return out
 
     return measure
@@ -61,16 +61,19 @@ def _positions_widen(t: Tables) -> dict[str, Sample]:
         if len(a) != len(b) or not len(a):
             out[env_id] = Sample(np.array([]), "needs both observation settings for every run")
             continue
-        out[env_id] = Sample(a - b, "runs paired by seed: positions minus full")
+        out[env_id] = Sample(a - b, "runs paired by seed: positions minus full", MARGIN)
     return out
 
 
-def _beyond_accuracy_claim(*, claim_id: str, measure: Callable[[Tables], dict[str, Sample]], **fields) -> Claim:
+def _beyond_accuracy_claim(
+    *, claim_id: str, measure: Callable[[Tables], dict[str, Sample]], units: str = "ln(error AUC ratio)", **fields
+) -> Claim:
     """A claim on 05's per-run accuracy AUCs ("auc_runs": 01's columns plus observe)."""
     return Claim(
         claim_id=f"beyond.{claim_id}",
         notebook="05_beyond",
         unit="run",
+        units=units,
         direction=">",
         measure=measure,
         reads=("auc_runs",),
@@ -120,6 +123,7 @@ def _beyond_planning_claim(
         notebook="05_beyond",
         paper=paper,
         unit="run",
+        units=RETURN_AUC,
         direction=">",
         measure=_beyond_planning(critics, evidence),
         reads=("planning_auc_runs",),
@@ -152,6 +156,7 @@ BEYOND = (
         description="the multi-step model's long-horizon advantage over one-step is larger under positions than full",
         statistic="log(AUC one-step / AUC multi-step) over h > H/2, positions minus full",
         measure=_positions_widen,
+        units="difference of ln(error AUC ratio)",
         why="01's long-horizon statistic, per run under each setting; the theory predicts partial observability "
         "favours the direct multi-step predictor",
     ),
