@@ -400,6 +400,38 @@ def timings(base: Path) -> pd.DataFrame:
     return pd.read_csv(path, keep_default_na=False)  # job "" (a notebook with one job) stays "", not NaN
 
 
+def run_times(notebook: str, root: Path | None = None) -> pd.DataFrame:
+    """How long the committed runs of ``notebook`` took, per preset and job: the wall minutes and workers
+    `paperlib reproduce` recorded in outputs/<preset>/timings.csv and, where `paperlib sweep` computed the
+    preset, how many of the job's tasks are done and the core-hours they took (outputs/<preset>/sweep/tasks.csv)."""
+    from ..config import repo_root
+
+    outputs = (root or repo_root()) / "outputs"
+    rows = []
+    for preset in PRESETS:
+        for r in timings(outputs / preset).query("notebook == @notebook").itertuples():
+            rows.append({"preset": preset, "job": r.job, "wall minutes": r.seconds / 60, "workers": r.workers})
+        tasks = outputs / preset / "sweep" / "tasks.csv"
+        if tasks.exists():
+            t = pd.read_csv(tasks, keep_default_na=False).query("notebook == @notebook")
+            for job, g in t.groupby("job", sort=False):
+                done = g["status"].str.startswith("done")
+                if done.any():
+                    rows.append(
+                        {
+                            "preset": preset,
+                            "job": job,
+                            "sweep tasks done": f"{done.sum()} of {len(g)}",
+                            "sweep core-hours": pd.to_numeric(g.loc[done, "seconds"]).sum() / 3600,
+                        }
+                    )
+    out = pd.DataFrame(
+        rows, columns=["preset", "job", "wall minutes", "workers", "sweep tasks done", "sweep core-hours"]
+    )
+    out = out.groupby(["preset", "job"], sort=False).first().reset_index()
+    return out.round({"wall minutes": 1, "sweep core-hours": 2}).astype({"workers": "Int64"})
+
+
 def versions() -> dict[str, str]:
     return package_versions(VERSIONS)
 

@@ -7,6 +7,7 @@ from typing import Any, Mapping
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.lines import Line2D
 
 from ..breakout.objects import NATIVE, locate
 from . import MODEL_COLOURS, MODEL_LABELS, integer_ticks, label_panels, legend_below, style
@@ -42,60 +43,85 @@ def error_by_horizon(summary: pd.DataFrame, title: str = "Held-out error on Brea
     return fig
 
 
+# Grey levels drawn with this gamma: an area-averaged ball is a dim pixel or two, and γ < 1 brightens dim
+# pixels far more than bright ones, so the ball shows while the walls and bricks keep their order.
+GAMMA = 0.5
+TRUE_COLOUR, PREDICTED_COLOUR = "#33cc33", "#ff3333"
+
+
 def _image(frame: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
-    """(C, H, W) in [0, 1] -> something imshow draws, with its colour map."""
+    """(C, H, W) in [0, 1] -> something imshow draws (grey levels to the power ``GAMMA``), with its colour map."""
+    img = frame.clip(0, 1) ** GAMMA
     if frame.shape[0] == 1:
-        return frame[0], {"cmap": "gray", "vmin": 0.0, "vmax": 1.0}
-    return np.transpose(frame, (1, 2, 0)).clip(0, 1), {}
+        return img[0], {"cmap": "gray", "vmin": 0.0, "vmax": 1.0}
+    return np.transpose(img, (1, 2, 0)), {}
 
 
-def _mark_objects(ax, frame: np.ndarray, marker: str, colour: str, label: str | None) -> None:
-    """Where ``breakout.objects.locate`` puts the paddle (a bar under it) and the ball (``marker``) in a
-    frame, in that frame's pixels."""
+def _mark_objects(ax, frame: np.ndarray, marker: str, colour: str) -> bool:
+    """Mark where ``breakout.objects.locate`` puts the paddle (a bar under the frame) and the ball
+    (``marker``) in a frame, in that frame's pixels; whether it found a ball."""
     H, W = frame.shape[-2:]
     at = locate(frame[None]).iloc[0]
     col = lambda x: (x + 0.5) * W / NATIVE[1] - 0.5  # noqa: E731
     row = lambda y: (y + 0.5) * H / NATIVE[0] - 0.5  # noqa: E731
     if np.isfinite(at["paddle_x"]):
-        ax.plot([col(at["paddle_x"])] * 2, [H - 1.5, H - 0.5], color=colour, lw=3, solid_capstyle="butt")
+        ax.plot([col(at["paddle_x"])] * 2, [H + 0.5, H + 2.5], color=colour, lw=4, solid_capstyle="butt", clip_on=False)
     if at["ball_found"]:
-        ax.plot(col(at["ball_x"]), row(at["ball_y"]), marker, color=colour, ms=9, mew=1.6, mfc="none", label=label)
+        ax.plot(col(at["ball_x"]), row(at["ball_y"]), marker, color=colour, ms=11, mew=1.8, mfc="none")
+    return bool(at["ball_found"])
+
+
+def _legend_handles() -> list[Line2D]:
+    ball = {"ls": "none", "ms": 9, "mew": 1.8, "mfc": "none"}
+    bar = {"lw": 4, "solid_capstyle": "butt"}
+    return [
+        Line2D([], [], marker="o", color=TRUE_COLOUR, label="true ball at the frame's time", **ball),
+        Line2D([], [], color=TRUE_COLOUR, label="true paddle (bar under the frame)", **bar),
+        Line2D([], [], marker="x", color=PREDICTED_COLOUR, label="ball in the prediction", **ball),
+        Line2D([], [], color=PREDICTED_COLOUR, label="paddle in the prediction", **bar),
+    ]
 
 
 def examples(ex: Mapping[str, Any]):
-    """Rows of (input frame, true frame h steps on, one-step h-step, multi-step h-step) (Fig. 6), large,
-    with the true paddle and ball (green circle) marked in every frame and each prediction's own (red
-    cross) in the predicted frames."""
+    """Rows of (input frame, true frame h steps on, one-step h-step, multi-step h-step) (Fig. 6), enlarged
+    (nearest neighbour, grey levels to the power ``GAMMA``), with the true paddle and ball of the
+    frame's own time marked (green: time t on the input frame, t + h elsewhere) and each prediction's
+    own (red), or "no ball" where a prediction shows none."""
     style()
     h = ex["horizon"]
     cols = [
         ("input", "input frame $s_t$"),
         ("true", f"true frame $s_{{t+{h}}}$"),
-        ("one_step", f"one-step, {h}-step rollout"),
-        ("multi_step", f"multi-step, {h}-step"),
+        ("one_step", f"one-step model, {h}-step rollout"),
+        ("multi_step", f"multi-step model, $T^{{{h}}}$"),
     ]
     rows = len(ex["start"])
     H, W = ex["input"].shape[-2:]
     size = 3.4  # inches per frame: a one-pixel ball stays visible
-    fig, axes = plt.subplots(rows, 4, figsize=(4 * size, rows * size * H / W + 0.9), squeeze=False)
+    fig, axes = plt.subplots(rows, 4, figsize=(4 * size, rows * size * H / W + 1.2), squeeze=False)
     for r in range(rows):
         for c, (key, label) in enumerate(cols):
             img, kw = _image(ex[key][r])
             ax = axes[r, c]
             ax.imshow(img, interpolation="nearest", **kw)
-            _mark_objects(ax, ex["true"][r], "o", "#33cc33", "true ball and paddle" if (r, c) == (0, 1) else None)
-            if key in MODEL_COLOURS:
-                _mark_objects(ax, ex[key][r], "x", "#ff3333", "predicted" if (r, c) == (0, 2) else None)
+            ax.set_ylim(H + 3, -0.5)
+            _mark_objects(ax, ex["input" if key == "input" else "true"][r], "o", TRUE_COLOUR)
+            if key in MODEL_COLOURS and not _mark_objects(ax, ex[key][r], "x", PREDICTED_COLOUR):
+                ax.text(
+                    0.97, 0.05, "no ball shown", transform=ax.transAxes, ha="right", color=PREDICTED_COLOUR, fontsize=9
+                )
             ax.set_xticks([])
             ax.set_yticks([])
             ax.grid(False)
             if r == 0:
                 ax.set_title(label, fontsize=10)
     label_panels(axes[:, 0])
-    handles = [hnd for ax in axes[0] for hnd in ax.get_legend_handles_labels()[0]]
-    fig.legend(handles, [hd.get_label() for hd in handles], loc="lower center", ncol=2, frameon=False, fontsize=9)
-    fig.suptitle(f"held-out examples, the models of seed {ex['seed']}", fontsize=10)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.legend(handles=_legend_handles(), loc="lower center", ncol=4, frameon=False, fontsize=9)
+    fig.suptitle(
+        f"held-out examples, the models of seed {ex['seed']} ({H}×{W} frames, grey levels to the power {GAMMA})",
+        fontsize=10,
+    )
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return fig
 
 
@@ -155,28 +181,39 @@ def training_curves(results: Mapping[str, Any], window: int = 50):
 
 
 OBJECT_PANELS = (
-    ("paddle_error", "paddle error (native pixels)"),
-    ("ball_found_rate", "true balls found within 4 native pixels"),
-    ("ball_error", "ball error where shown (native pixels)"),
+    ("paddle_error", "paddle error (native pixels)", 1.0),
+    ("ball_found_rate", "% of true balls found within 4 native pixels", 100.0),
+    ("ball_error", "ball error where both show one (native pixels)", 1.0),
 )
 
 
 def object_errors(summary: pd.DataFrame) -> plt.Figure:
     """Where the predictions put the paddle and the ball, against horizon: mean over held-out episodes
-    with a 95% bootstrap band over episodes (``breakout.experiment.object_summary``)."""
+    with a 95% bootstrap band over episodes (``breakout.experiment.object_summary``); the curves are set
+    side by side at each horizon, so equal ones stay visible."""
     style()
     fig, axes = plt.subplots(1, len(OBJECT_PANELS), figsize=(5 * len(OBJECT_PANELS), 3.6))
-    for ax, (metric, title) in zip(axes, OBJECT_PANELS):
-        for model, g in summary[summary["metric"] == metric].groupby("model", sort=False):
+    models = list(summary["model"].unique())
+    for ax, (metric, title, scale) in zip(axes, OBJECT_PANELS):
+        for i, (model, g) in enumerate(summary[summary["metric"] == metric].groupby("model", sort=False)):
             kw = (
-                {"color": MODEL_COLOURS[model], "label": MODEL_LABELS[model], "marker": "o"}
+                {"color": MODEL_COLOURS[model], "label": MODEL_LABELS[model], "marker": "os"[i % 2]}
                 if model in MODEL_COLOURS
-                else dict(REFERENCE_STYLE)
+                else {**REFERENCE_STYLE, "marker": "^"}
             )
-            ax.plot(g["horizon"], g["mean"], **kw)
-            ax.fill_between(g["horizon"], g["low"], g["high"], color=kw["color"], alpha=0.2, lw=0)
+            x = g["horizon"] + 0.12 * (models.index(model) - (len(models) - 1) / 2)
+            ax.errorbar(
+                x,
+                g["mean"] * scale,
+                yerr=[(g["mean"] - g["low"]) * scale, (g["high"] - g["mean"]) * scale],
+                ms=5,
+                lw=1.2,
+                capsize=0,
+                **kw,
+            )
         ax.set(xlabel="prediction horizon (steps of 4 frames)", title=title)
         ax.set_xticks(sorted(summary["horizon"].unique()))
+        ax.set_ylim(bottom=0)
     label_panels(axes)
     fig.suptitle(f"Objects in the predicted frames, {_counts(summary)}")
     legend_below(fig, axes[0], ncol=3)
