@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from paperlib.config import repo_root
+
 PACKAGE = Path(__file__).resolve().parents[1] / "paperlib"
 
 # Lower numbers sit below. A module imports its own subpackage and lower layers only; the control and
@@ -80,3 +82,12 @@ def test_imports_point_down(path: Path):
 )
 def test_an_upward_import_is_caught(parts, source):
     assert len(violations(parts, source)) == 1
+
+
+def test_paperlib_modules_says_what_every_module_holds():
+    """`paperlib modules` (docs/engine.md's index) lists every module with a first docstring line."""
+    from paperlib.runners.cli import module_lines
+
+    lines = module_lines()
+    assert len(lines) == len(list((repo_root() / "paperlib").rglob("*.py")))
+    assert all(len(line.split(maxsplit=1)) == 2 for line in lines), [line for line in lines if len(line.split()) < 2]

@@ -11,6 +11,7 @@ from paperlib.runners import provenance
 from paperlib.runners.publish import source_stamp
 from paperlib.runners.sweep import engine_version
 from paperlib.util.provenance import changed_files, cpu_kind, git_commit, record
+from paperlib.util.results import save_csv
 
 
 def _git(cwd, *args):
@@ -63,3 +64,27 @@ def test_a_report_gets_its_provenance_section_once():
     once = provenance.with_section(report, provenance.markdown(table))
     assert once.index(provenance.BEGIN) < once.index("## Claims") and "Every result was computed by today's" in once
     assert provenance.with_section(once, provenance.markdown(table)).count(provenance.BEGIN) == 1
+
+
+def test_the_provenance_block_says_when_where_and_how_long(tmp_path):
+    """Date, commit, CPU, Python and torch of the report; the results' commits and CPUs, their dates and the
+    core-hours of their notebook runs and finished sweep tasks (a failed task's seconds are not counted)."""
+    import datetime
+    import platform
+
+    base = tmp_path / "quick"
+    save_csv(pd.DataFrame({"a": [1]}), base / "01_accuracy" / "t.csv", {"preset": "quick"})
+    pd.DataFrame({"notebook": ["01_accuracy", "02_planning"], "job": ["", ""], "seconds": [3600.0, 1800.0]}).to_csv(
+        base / "timings.csv", index=False
+    )
+    (base / "sweep").mkdir()
+    pd.DataFrame({"status": ["done", "failed: x"], "seconds": [3600.0, 100.0]}).to_csv(
+        base / "sweep" / "tasks.csv", index=False
+    )
+    table = pd.DataFrame([{"commit": "abc1234567", "cpu": "Some CPU (AVX2)"}, {"commit": "not recorded", "cpu": "X"}])
+    text = provenance.summary(table, base)
+    today = datetime.datetime.now(datetime.timezone.utc).date().isoformat()
+    assert f"written {today}" in text and f"between {today} and {today}" in text
+    assert f"Python {platform.python_version()}" in text and "torch" in text and cpu_kind() in text
+    assert "abc1234567 (some rows record none)" in text and "Some CPU (AVX2), X" in text
+    assert "2.5 core-hours" in text

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from paperlib.config import repo_root
-from paperlib.runners import publish
+from paperlib.runners import beside, publish
 
 OUTPUTS = repo_root() / "outputs"
 BROWSER = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -108,6 +108,11 @@ def test_the_site_opens_in_a_browser_with_its_verdicts_figures_and_equations(smo
     assert all(f"The {p} preset" in landing for p in presets)
     assert all(html.escape(d) in landing for d in claims["description"])
     assert 'src="forest.png"' in landing and (site / "forest.png").stat().st_size > 20_000
+    if (root / beside.PAGE).exists():  # the paper beside the reproduction: a figure of each and a verdict table
+        assert 'href="paper.html"' in landing
+        page = (site / "paper.html").read_text()
+        assert all(f.name in page for f in beside.FIGURES) and page.count("<table>") >= 3
+        assert all((site / src).exists() for src in re.findall(r'<img src="([^"]+)"', page))
     flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run"]
     flags += ["--disable-background-networking", "--disable-component-update", "--disable-sync"]
     flags += [f"--user-data-dir={tmp_path / 'profile'}"]
@@ -138,3 +143,24 @@ def test_the_forest_plot_draws_a_panel_per_claim_with_an_interval():
     assert len(panels) == rows["claim_id"].nunique()
     assert sum(len(ax.get_yticks()) for ax in panels) == len(rows)  # a row per (claim, domain, preset)
     plt.close(fig)
+
+
+def test_the_page_beside_the_paper_shows_each_figure_and_names_real_parameters():
+    """Each paper figure's caption and sentences with our figures (files that exist) and a verdict table; every
+    departure of a known kind, its parameters ones its notebook declares."""
+    import re
+
+    from paperlib.runners.execution import notebook_specs
+
+    text = beside.markdown(OUTPUTS)
+    for fig in beside.FIGURES:
+        assert fig.caption in text and fig.sentences in text
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert images and all((OUTPUTS / rel).exists() for rel in images)
+    assert {f.figures[0] for f in beside.FIGURES} <= {rel.rsplit("/", 1)[-1] for rel in images}
+    assert text.count("| claim (as tested) |") == len(beside.FIGURES)
+    declared = {s.name: {p.name for p in s.all_params} for s in notebook_specs()}
+    for d in beside.DEPARTURES:
+        assert d.kind in beside.KINDS and d.what in text
+        assert set(d.params) <= declared.get(d.notebook, set()), d
+    assert {d.kind for d in beside.DEPARTURES} == set(beside.KINDS)

@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -311,6 +312,53 @@ def test_hours_start_only_the_tasks_that_fit_and_leave_the_others_for_later(dask
     one = [t for t in tasks if t.kind == "block"][:1]
     fits = run_sweep(one, tmp_path / "b", dask_client, progress=False, hours=1, execute=_plain())
     assert fits.ok and fits.done == [one[0].name] and not fits.deferred
+
+
+def test_the_sweep_holds_tasks_until_a_worker_thread_is_free_and_starts_them_longest_first(dask_client, tmp_path):
+    """Dask places a task on a worker when it is submitted and may leave it queued there while another
+    worker is idle: the sweep submits no more tasks than the cluster has threads, longest first."""
+    tasks = [Task("00_theory", "smoke", "", "whole", {"n_states": n}) for n in range(2, 8)]
+    base = tmp_path / "smoke"
+    est = pd.Series({t.name: float(i) for i, t in enumerate(tasks)})  # the estimates: the last task is the longest
+    in_flight, order, submit = [], [], dask_client.submit
+
+    def counting_submit(fn, task, *args, **kwargs):
+        order.append(task.name)
+        in_flight.append(sum(not f.done() for f in futures))
+        future = submit(fn, task, *args, **kwargs)
+        futures.append(future)
+        return future
+
+    futures: list = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sweep, "estimate_seconds", lambda ts, b: est.reindex([t.name for t in ts]))
+        mp.setattr(dask_client, "submit", counting_submit)
+        result = run_sweep(tasks, base, dask_client, progress=False, execute=_plain(seconds=0.3))
+    assert result.ok and len(result.done) == len(tasks)
+    threads = sum(dask_client.nthreads().values())
+    assert max(in_flight) < threads  # never a task queued behind another on a worker
+    assert order == [t.name for t in tasks[::-1]]
+
+
+def test_a_run_of_some_tasks_leaves_the_rest_of_the_status_table_as_it_was(dask_client, tmp_path):
+    """`paperlib reproduce --only 04_report` in a swept preset rewrites its own row of tasks.csv, byte for
+    byte nothing else (the committed paper table keeps every block's status and seconds)."""
+    theory, report = Task("00_theory", "smoke", "", "whole", {}), Task("04_report", "smoke", "", "whole", {})
+    base = tmp_path / "smoke"
+
+    def run(ts, seconds):
+        return run_sweep(ts, base, dask_client, progress=False, whole_preset=False, execute=_plain(seconds=seconds))
+
+    assert run([theory, report], 0.1).ok
+    table = sweep.sweep_dir(base) / "tasks.csv"
+    lines = table.read_text().splitlines()
+    lines[1:] = [lines[1].replace(",0.1,", ",12.5,", 1)] + lines[2:]  # a row another sweep wrote
+    table.write_text("\n".join(lines) + "\n")
+    shutil.rmtree(task_dir(base, report.name))
+    assert run([report], 0.2).ok
+    after = table.read_text().splitlines()
+    assert after[:2] == lines[:2] and len(after) == len(lines)
+    assert after[2].split(",")[0] == report.name and ",0.2," in after[2]
 
 
 def test_a_failing_task_is_retried_reported_and_the_others_go_on(dask_client, tmp_path):

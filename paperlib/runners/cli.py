@@ -39,6 +39,23 @@ def cmd_list(_: argparse.Namespace) -> int:
     return 0
 
 
+def module_lines(root: Path | None = None) -> list[str]:
+    """Every module of the engine with the first line of its docstring: what it holds, layer by layer."""
+    import ast
+
+    package = (root or repo_root()) / "paperlib"
+    lines = []
+    for path in sorted(package.rglob("*.py"), key=lambda p: (len(p.relative_to(package).parts), p.as_posix())):
+        doc = ast.get_docstring(ast.parse(path.read_text())) or ""
+        lines.append(f"{path.relative_to(package.parent).as_posix():<40} {doc.splitlines()[0] if doc else ''}")
+    return lines
+
+
+def cmd_modules(_: argparse.Namespace) -> int:
+    print("\n".join(module_lines()))
+    return 0
+
+
 def _preset_lines(spec, preset: str) -> str:
     """A preset's values, and for a notebook run per domain a table of what each domain's run gets where
     the domains differ: the parameters every runner resolves (`NotebookSpec.preset_values`)."""
@@ -103,10 +120,11 @@ FOREST = "forest.png"  # under outputs/: the README's forest plot of both preset
 
 def cmd_headlines(args: argparse.Namespace) -> int:
     """The README's headline lines of the quick and the paper preset, written from their outputs, the
-    account of what computed them in each preset's REPORT.md, and the forest plot of every claim."""
+    account of what computed them in each preset's REPORT.md, the forest plot of every claim and the page of
+    the paper beside the reproduction (``beside``)."""
     from ..evidence import progress
     from ..util.results import atomic_write
-    from . import provenance
+    from . import beside, provenance
 
     readme, outputs = Path(args.readme), Path(args.outputs)
     tables = {preset: provenance.preset_provenance(outputs / preset) for preset in ("quick", "paper")}
@@ -117,7 +135,12 @@ def cmd_headlines(args: argparse.Namespace) -> int:
             provenance.write_section(outputs / preset / "REPORT.md", table)
     if args.reports:
         write_forest(preset_claims(outputs), outputs / FOREST)
-    reports = f", what computed each preset's results in its REPORT.md, and {outputs / FOREST}" if args.reports else ""
+        beside.write(outputs)
+    reports = (
+        f", what computed each preset's results in its REPORT.md, {outputs / FOREST} and {outputs / beside.PAGE}"
+        if args.reports
+        else ""
+    )
     print(f"written: the headlines of {readme}{reports}")
     return 0
 
@@ -321,6 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     p_list = sub.add_parser("list", help="notebooks, their parameters and presets")
     p_list.set_defaults(func=cmd_list)
+    p_mod = sub.add_parser("modules", help="every module of the engine with the first line of its docstring")
+    p_mod.set_defaults(func=cmd_modules)
     p_rep = sub.add_parser(
         "reproduce", help="run every notebook of a preset whole under papermill (the sweep's scheduler, locally)"
     )

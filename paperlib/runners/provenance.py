@@ -117,16 +117,90 @@ def notes(table: pd.DataFrame) -> dict[str, str]:
     return out
 
 
-def markdown(table: pd.DataFrame, root: Path | None = None) -> str:
-    """REPORT.md's account of what computed its results (``preset_provenance``), between its markers."""
+def engine_hash(root: Path | None = None) -> str:
+    """One hash of every module of the engine (``paperlib/``, figures included) as the checkout has it."""
+    from .publish import modules_stamp
+
+    root = root or repo_root()
+    return modules_stamp(sorted((root / "paperlib").rglob("*.py")), root)
+
+
+def computed(base: Path) -> dict[str, Any]:
+    """What the results under ``base`` (outputs/<preset>/) record of their computation: the first and last
+    date a table was written or a sweep task finished, the Python versions of the executed notebooks and
+    sweep tasks that say, and the core-hours: each notebook run's wall seconds (timings.csv; `paperlib
+    reproduce` gives each run one thread) and each finished sweep task's own seconds (sweep/tasks.csv)."""
+    base = Path(base)
+    dates = [
+        read_meta(p.with_name(p.name.removesuffix(".meta.json"))).get("created_utc")
+        for p in base.glob("*/**/*.meta.json")
+        if "sweep" not in p.relative_to(base).parts
+    ]
+    pythons = {
+        nbformat.read(p, as_version=4).metadata.get(STAMP, {}).get("python")
+        for p in (base / "notebooks").glob("*.ipynb")
+    }
+    for path in (base / "sweep" / "tasks").glob("*/task.json"):
+        record = json.loads(path.read_text())
+        dates.append(record.get("finished_utc"))
+        pythons.add(record.get("python"))
+    seconds = 0.0
+    if (base / "timings.csv").exists():
+        seconds += float(pd.read_csv(base / "timings.csv")["seconds"].sum())
+    if (base / "sweep" / "tasks.csv").exists():
+        tasks = pd.read_csv(base / "sweep" / "tasks.csv", keep_default_na=False)
+        seconds += float(pd.to_numeric(tasks.loc[tasks["status"].str.startswith("done"), "seconds"]).sum())
+    dates = sorted(d[:10] for d in dates if d)
+    return {
+        "dates": (dates[0], dates[-1]) if dates else None,
+        "pythons": sorted(p for p in pythons if p),
+        "core_hours": seconds / 3600,
+    }
+
+
+def summary(table: pd.DataFrame, base: Path | None, root: Path | None = None) -> str:
+    """The provenance block: where and when the report was written (date, commit, engine hash, CPU, Python,
+    torch), and what computed its results (commits, CPUs, Python, dates, core-hours)."""
+    import datetime
+    import platform
+
     from ..util.provenance import cpu_kind, git_commit, package_versions
 
     root = root or repo_root()
     commit = git_commit(root)
-    here = (
-        f"This report was written in a checkout of commit {commit[:10] if commit else 'unknown'} on "
-        f"{cpu_kind()} with torch {package_versions(['torch'])['torch']}."
-    )
+    today = datetime.datetime.now(datetime.timezone.utc).date().isoformat()
+    lines = [
+        f"- **This report**: written {today} in a checkout of commit {commit[:10] if commit else 'unknown'} "
+        f"(hash of `paperlib/` {engine_hash(root)}) on {cpu_kind()}, Python {platform.python_version()}, torch "
+        f"{package_versions(['torch'])['torch']}.",
+    ]
+
+    def recorded(column: str) -> str:
+        values = sorted(set(table[column])) if len(table) else []
+        known = [v for v in values if v != "not recorded"]
+        return (
+            ", ".join(known) + (" (some rows record none)" if len(known) < len(values) else "")
+            if known
+            else "not recorded"
+        )
+
+    lines.append(f"- **Its results**: computed by commit {recorded('commit')} on {recorded('cpu')}.")
+    if base is not None:
+        c = computed(base)
+        when = f"between {c['dates'][0]} and {c['dates'][1]}" if c["dates"] else "on no recorded date"
+        python = ", ".join(c["pythons"]) or "not recorded"
+        lines.append(
+            f"- **When and how long**: {when}; Python {python}; {c['core_hours']:.1f} core-hours "
+            "(notebook runs from `timings.csv`, sweep tasks from `sweep/tasks.csv`)."
+        )
+    return "\n".join(lines)
+
+
+def markdown(table: pd.DataFrame, root: Path | None = None, base: Path | None = None) -> str:
+    """REPORT.md's account of what computed its results (``preset_provenance``) under ``base``, between its
+    markers: the provenance block (``summary``) and a row per notebook, job and engine."""
+    root = root or repo_root()
+    here = summary(table, base, root)
     older = int((table["today"] == "older").sum())
     verdict = (
         "Every result was computed by today's engine."
@@ -138,7 +212,7 @@ def markdown(table: pd.DataFrame, root: Path | None = None) -> str:
     )
     rows = "\n".join("| " + " | ".join(str(v) for v in r) + " |" for r in table.itertuples(index=False))
     head = "| " + " | ".join(COLUMNS) + " |\n|" + "---|" * len(COLUMNS)
-    return f"{BEGIN}\n## What computed these results\n\n{here} {verdict}\n\n{head}\n{rows}\n{END}"
+    return f"{BEGIN}\n## What computed these results\n\n{here}\n\n{verdict}\n\n{head}\n{rows}\n{END}"
 
 
 def with_section(report: str, section: str) -> str:
@@ -154,5 +228,5 @@ def write_section(report_path: Path, table: pd.DataFrame, root: Path | None = No
     """Rewrite the provenance section of a REPORT.md (``markdown`` of ``table``), atomically."""
     from ..util.results import atomic_write
 
-    text = with_section(Path(report_path).read_text(), markdown(table, root))
+    text = with_section(Path(report_path).read_text(), markdown(table, root, Path(report_path).parent))
     return atomic_write(Path(report_path), lambda tmp: tmp.write_text(text))

@@ -179,6 +179,15 @@ MATHJAX_FONTS = (
 )
 
 
+# The site's pages: one style, with a colour per verdict.
+PAGE_STYLE = (
+    "<style>body{font-family:sans-serif;max-width:70em;margin:auto;padding:1em}"
+    "table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:0.2em 0.5em}"
+    "img{max-width:100%}.holds{color:#00734d}.equivalent{color:#005a8c}.contradicted{color:#b04500}"
+    ".undecided{color:#555}</style>"
+)
+
+
 def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "paper")) -> Path:
     """A static HTML site of what readers see: a landing page (each preset's verdicts from its claims.csv,
     the forest plot of every claim, links to the notebooks), and each preset's executed notebooks
@@ -216,17 +225,22 @@ def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "pa
         built.append(preset)
         sections.append(_preset_section(preset, pages, claims.get(preset)))
     figure = write_forest({p: t for p, t in claims.items() if p in built}, site / "forest.png")
+    paper_page = _beside_page(Path(outputs), site)
     index = site / "index.html"
     text = (
-        "<!doctype html><html><head><meta charset='utf-8'><title>paperlib</title>"
-        "<style>body{font-family:sans-serif;max-width:70em;margin:auto;padding:1em}"
-        "table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:0.2em 0.5em}"
-        ".holds{color:#00734d}.equivalent{color:#005a8c}.contradicted{color:#b04500}.undecided{color:#555}</style></head><body>"
+        f"<!doctype html><html><head><meta charset='utf-8'><title>paperlib</title>{PAGE_STYLE}</head><body>"
         "<h1>paperlib</h1><p>A reproduction of Asadi, Cater, Misra &amp; Littman (2018), <i>Towards a Simple "
         "Approach to Multi-step Model-based Reinforcement Learning</i>: every claim of the paper tested at two "
         "presets, with the executed notebooks that computed it. A claim <b>holds</b> when the interval of its "
-        "statistic lies on the paper's side of the threshold, is <b>contradicted</b> on the other side, and "
-        "<b>undecided</b> when it contains it.</p>"
+        "statistic lies on the paper's side of the threshold, is <b>contradicted</b> on the other side, is "
+        "<b>equivalent</b> when it lies inside the claim's stated margin around it (a difference too small to "
+        "matter), and <b>undecided</b> otherwise.</p>"
+        + (
+            f'<p><a href="{paper_page.name}">The paper beside the reproduction</a>: each paper figure, its caption '
+            "and sentences, our figure and verdicts, and every departure from the paper.</p>"
+            if paper_page
+            else ""
+        )
         + (
             '<h2>Every claim, both presets</h2><p><img src="forest.png" alt="forest plot" style="width:100%"></p>'
             if figure
@@ -237,6 +251,31 @@ def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "pa
     )
     atomic_write(index, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     return index
+
+
+def _beside_page(outputs: Path, site: Path) -> Path | None:
+    """outputs/BESIDE_THE_PAPER.md (``beside``) as site/paper.html, with the figures it shows copied beside it;
+    None where it has not been written."""
+    import shutil
+
+    import mistune
+
+    from .beside import PAGE
+
+    source = outputs / PAGE
+    if not source.exists():
+        return None
+    text = source.read_text(encoding="utf-8")
+    for rel in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
+        (site / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(outputs / rel, site / rel)
+    body = mistune.create_markdown(plugins=["table"])(text)
+    page = site / "paper.html"
+    html_text = (
+        "<!doctype html><html><head><meta charset='utf-8'><title>paperlib: the paper beside the reproduction</title>"
+        f"{PAGE_STYLE}</head><body>{body}</body></html>\n"
+    )
+    return atomic_write(page, lambda tmp: tmp.write_text(html_text, encoding="utf-8"))
 
 
 def _preset_section(preset: str, pages: list[Path], claims) -> str:

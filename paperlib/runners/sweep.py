@@ -657,16 +657,17 @@ def run_sweep(
         futures.add(future)
 
     def fill() -> None:
-        """Submit the ready tasks, longest first; with a deadline, only into free workers and only
-        those whose estimate ends them in time (a shorter one may fit where a longer one does not)."""
-        free = max(1, sum(client.nthreads().values())) - len(running) if deadline is not None else None
+        """Submit the ready tasks, longest first, only into free worker threads: Dask places a task on a
+        worker when it is submitted and does not always move it to one that falls idle, so tasks held
+        here keep every worker busy. With a deadline, only those whose estimate ends them in time (a
+        shorter one may fit where a longer one does not)."""
+        free = max(1, sum(client.nthreads().values())) - len(running)
         for task in sorted(ready(), key=lambda t: -est[t.name]):
-            if free is not None:
-                if free <= 0:
-                    break
-                if time.time() + est[task.name] > deadline:
-                    continue
-                free -= 1
+            if free <= 0:
+                break
+            if deadline is not None and time.time() + est[task.name] > deadline:
+                continue
+            free -= 1
             submit(task)
 
     def skip_readers(name: str) -> None:
@@ -678,7 +679,8 @@ def run_sweep(
 
     bar = tqdm(total=len(tasks), initial=len(done), desc="sweep", unit="task", disable=not progress, mininterval=2.0)
     others = preset_status(tasks, base) if whole_preset else pd.DataFrame()
-    _write_status(base, tasks, done, failed, skipped, seconds, attempts, others)
+    before = pd.DataFrame() if whole_preset else listed_before(base)
+    _write_status(base, tasks, done, failed, skipped, seconds, attempts, others, before)
     with _interrupts_as_keyboard_interrupt() as interrupts:
         try:
             fill()
@@ -686,6 +688,7 @@ def run_sweep(
                 interrupts.check()
                 batch = futures.next_batch(block=False)
                 if not batch:
+                    fill()  # a worker that joined (a scaled cluster) gets work without waiting for a task to end
                     if progress:  # asking the scheduler what runs costs it work: only for a bar that shows it
                         bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=False)
                     bar.update(0)  # redraws at most every mininterval
@@ -706,7 +709,7 @@ def run_sweep(
                         failed[name] = error
                         skip_readers(name)
                 fill()
-                _write_status(base, tasks, done, failed, skipped, seconds, attempts, others)
+                _write_status(base, tasks, done, failed, skipped, seconds, attempts, others, before)
                 bar.n = len(done) + len(failed) + len(skipped)
                 if progress:
                     bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=True)
@@ -718,7 +721,7 @@ def run_sweep(
             raise
         finally:
             bar.close()
-            _write_status(base, tasks, done, failed, skipped, seconds, attempts, others)
+            _write_status(base, tasks, done, failed, skipped, seconds, attempts, others, before)
     deferred: dict[str, str] = {}
     for t in tasks:
         if t.name in done or t.name in failed or t.name in skipped:
@@ -797,7 +800,9 @@ def _describe(err: BaseException | None) -> str:
     return f"{type(err).__name__}: {err}"  # e.g. KilledWorker: the worker running it was lost
 
 
-def _write_status(base, tasks, done, failed, skipped, seconds, attempts, others: pd.DataFrame) -> None:
+def _write_status(base, tasks, done, failed, skipped, seconds, attempts, others, before) -> None:
+    """tasks.csv: these tasks' status, then ``others`` (the rest of the preset, for a whole-preset sweep), or
+    within ``before`` (the table as it was, for a run of some tasks, ``_with_rows``)."""
     table = task_table(tasks, base).drop(columns=["status"])
     table["status"] = [
         "done" if t.name in done else "failed" if t.name in failed else "skipped" if t.name in skipped else "to do"
@@ -805,7 +810,27 @@ def _write_status(base, tasks, done, failed, skipped, seconds, attempts, others:
     ]
     table["seconds"] = measured_seconds(tasks, base).fillna(pd.Series(seconds, dtype=float)).to_numpy()
     table["attempts"] = [attempts.get(t.name, 0) for t in tasks]
-    save_csv(pd.concat([table, others], ignore_index=True), sweep_dir(base) / "tasks.csv")
+    save_csv(_with_rows(before, pd.concat([table, others], ignore_index=True)), sweep_dir(base) / "tasks.csv")
+
+
+def listed_before(base: Path) -> pd.DataFrame:
+    """``base``'s tasks.csv as it is, every cell as written: a run of some tasks (a `paperlib reproduce` of
+    one notebook in a swept preset) rewrites its own rows and leaves the rest of the table alone."""
+    path = sweep_dir(base) / "tasks.csv"
+    return pd.read_csv(path, dtype=str, keep_default_na=False) if path.exists() else pd.DataFrame()
+
+
+def _with_rows(before: pd.DataFrame, table: pd.DataFrame) -> pd.DataFrame:
+    """``before`` (``listed_before``) with its rows of ``table``'s tasks replaced in place, cell text as
+    ``save_csv`` writes it, and ``table``'s new tasks after them."""
+    if before.empty:
+        return table
+    import io
+
+    rows = pd.read_csv(io.StringIO(table.to_csv(index=False)), dtype=str, keep_default_na=False).set_index("name")
+    kept = before.set_index("name")
+    kept.update(rows.reindex(kept.index.intersection(rows.index)))
+    return pd.concat([kept, rows.loc[~rows.index.isin(kept.index)]]).reset_index()[before.columns]
 
 
 def preset_status(tasks: Sequence[Task], base: Path) -> pd.DataFrame:
