@@ -27,11 +27,10 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check paperlib tests benchmarks
 
 # The linter first, then the tests (they run every notebook once at the smoke preset under papermill,
-# fixtures in tests/conftest.py) and nbval over 00_theory, the notebook whose stored outputs are checked:
-# on two pytest-xdist workers of one thread each, the tests sharing a session fixture on one worker.
+# fixtures in tests/conftest.py) and nbval over 00_theory, the notebook whose stored outputs are checked.
 test: lint
-	PAPERLIB_PRESET=smoke MPLBACKEND=Agg OMP_NUM_THREADS=1 $(BIN)/python -m pytest tests notebooks/00_theory.ipynb \
-		--nbval-lax --nbval-current-env -p no:randomly -q --durations=15 -n 2 --dist loadgroup
+	PAPERLIB_PRESET=smoke MPLBACKEND=Agg $(BIN)/python -m pytest tests notebooks/00_theory.ipynb \
+		--nbval-lax --nbval-current-env -p no:randomly -q --durations=15
 
 # Outside `make test` (minutes): the committed paper-preset blocks merged again in a scratch folder; every
 # table committed under outputs/paper/01_accuracy and 02_planning must come out byte for byte (the jobs

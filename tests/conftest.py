@@ -7,25 +7,6 @@ import pytest
 REPRODUCED = ("00_theory", "03_breakout", "04_report")
 
 
-# Under pytest-xdist (`make test`: two workers, --dist loadgroup) the tests that share a session fixture run on
-# one worker, so that each such fixture is made once: fixture -> its group.
-SHARED = {
-    "smoke_sweep": "sweep",
-    "dask_client": "sweep",
-    "smoke_reproduce": "reproduce",
-    "accuracy_run": "accuracy",
-    "planning_run": "planning",
-    "beyond_run": "beyond",
-}
-
-
-def pytest_collection_modifyitems(items):
-    for item in items:
-        groups = [g for f, g in SHARED.items() if f in getattr(item, "fixturenames", ())]
-        if groups:
-            item.add_marker(pytest.mark.xdist_group(groups[0]))
-
-
 @pytest.fixture(autouse=True)
 def _output_root(tmp_path, monkeypatch):
     monkeypatch.setenv("PAPERLIB_OUTPUT_ROOT", str(tmp_path / "outputs"))

@@ -51,9 +51,18 @@ def test_committed_notebooks_ran_on_todays_code_or_say_they_did_not(preset):
 
 @pytest.mark.parametrize("preset", PRESETS)
 def test_committed_notebooks_print_the_committed_verdicts(preset):
+    """Each executed notebook prints its claims' committed verdicts; one run by an older engine than its
+    claims.csv's report may print instead the verdict of the rule a later rule replaced
+    (``previous_rules.before_equivalence``), and only where its stamp says it is older."""
+    from paperlib.evidence.previous_rules import before_equivalence
+    from paperlib.runners import provenance
+
     notebooks = _committed(preset)
     claims = pd.read_csv(OUTPUTS / preset / "claims.csv", keep_default_na=False, na_values=[""])
     claims["env_id"] = claims["env_id"].fillna("")
+    before = before_equivalence(claims).set_index(["claim_id", "env_id"])["verdict"]
+    runs = provenance.preset_provenance(OUTPUTS / preset)
+    older = set(runs.loc[(runs["computed by"] == "notebook run") & (runs["today"] == "older"), "notebook"])
     for path in notebooks:
         name, _, env_id = path.stem.partition("--")
         text = _text(nbformat.read(path, as_version=4))
@@ -62,8 +71,11 @@ def test_committed_notebooks_print_the_committed_verdicts(preset):
         assert len(rows), path.name
         for r in rows.itertuples():
             where = f"[{r.env_id}] " if r.env_id else ""
-            line = f"{r.verdict.upper():<13} {where}{r.description}"
-            assert line in text, f"{path.name} does not print the committed verdict: {line!r}"
+            verdicts = [r.verdict] + [before.get((r.claim_id, r.env_id))] * (name in older)
+            lines = [f"{v.upper():<13} {where}{r.description}" for v in verdicts if v]
+            assert any(line in text for line in lines), (
+                f"{path.name} does not print the committed verdict: {lines[0]!r}"
+            )
 
 
 def test_a_notebooks_stamp_covers_the_engine_it_runs_and_nothing_else(tmp_path):
