@@ -603,7 +603,7 @@ def run_sweep(
     cut into sittings (or batch jobs of a fixed walltime) loses no task half run. ``execute`` (default
     ``execute_task``) runs one task on a worker and returns its record, having written its folder.
     """
-    from distributed import as_completed
+    from distributed import as_completed, wait
     from tqdm import tqdm
 
     Param("retries", "int", "", minimum=0).check(retries)
@@ -692,7 +692,10 @@ def run_sweep(
                     if progress:  # asking the scheduler what runs costs it work: only for a bar that shows it
                         bar.set_postfix(_counts(tasks, done, failed, skipped, client, running), refresh=False)
                     bar.update(0)  # redraws at most every mininterval
-                    time.sleep(POLL_S)
+                    try:  # back as soon as a task ends, so that a free worker waits for no poll
+                        wait(list(running), timeout=POLL_S, return_when="FIRST_COMPLETED")
+                    except TimeoutError:
+                        pass
                     continue
                 for future in batch:
                     name = running.pop(future)
