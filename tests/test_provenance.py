@@ -68,19 +68,18 @@ def test_a_report_gets_its_provenance_section_once():
 
 def test_the_provenance_block_says_when_where_and_how_long(tmp_path):
     """Date, commit, CPU, Python and torch of the report; the results' commits and CPUs, their dates and the
-    core-hours of their notebook runs and finished sweep tasks (a failed task's seconds are not counted)."""
+    core-hours of their finished sweep tasks and of the notebook runs no task counts (a failed task's seconds and
+    a run a sweep task counts already are not counted)."""
     import datetime
     import platform
 
     base = tmp_path / "quick"
     save_csv(pd.DataFrame({"a": [1]}), base / "01_accuracy" / "t.csv", {"preset": "quick"})
-    pd.DataFrame({"notebook": ["01_accuracy", "02_planning"], "job": ["", ""], "seconds": [3600.0, 1800.0]}).to_csv(
-        base / "timings.csv", index=False
-    )
+    times = {"notebook": ["01_accuracy", "02_planning", "03_breakout"], "job": ["", "", ""]}
+    pd.DataFrame({**times, "seconds": [3600.0, 1800.0, 999.0]}).to_csv(base / "timings.csv", index=False)
     (base / "sweep").mkdir()
-    pd.DataFrame({"status": ["done", "failed: x"], "seconds": [3600.0, 100.0]}).to_csv(
-        base / "sweep" / "tasks.csv", index=False
-    )
+    tasks = {"notebook": ["03_breakout", "04_report"], "job": ["", ""], "status": ["done", "failed: x"]}
+    pd.DataFrame({**tasks, "seconds": [3600.0, 100.0]}).to_csv(base / "sweep" / "tasks.csv", index=False)
     table = pd.DataFrame([{"commit": "abc1234567", "cpu": "Some CPU (AVX2)"}, {"commit": "not recorded", "cpu": "X"}])
     text = provenance.summary(table, base)
     today = datetime.datetime.now(datetime.timezone.utc).date().isoformat()

@@ -129,7 +129,8 @@ def computed(base: Path) -> dict[str, Any]:
     """What the results under ``base`` (outputs/<preset>/) record of their computation: the first and last
     date a table was written or a sweep task finished, the Python versions of the executed notebooks and
     sweep tasks that say, and the core-hours: each notebook run's wall seconds (timings.csv; `paperlib
-    reproduce` gives each run one thread) and each finished sweep task's own seconds (sweep/tasks.csv)."""
+    reproduce` gives each run one thread) that no finished sweep task (sweep/tasks.csv, each task's own seconds)
+    counts already."""
     base = Path(base)
     dates = [
         read_meta(p.with_name(p.name.removesuffix(".meta.json"))).get("created_utc")
@@ -144,12 +145,17 @@ def computed(base: Path) -> dict[str, Any]:
         record = json.loads(path.read_text())
         dates.append(record.get("finished_utc"))
         pythons.add(record.get("python"))
-    seconds = 0.0
-    if (base / "timings.csv").exists():
-        seconds += float(pd.read_csv(base / "timings.csv")["seconds"].sum())
+    seconds, swept = 0.0, set()
     if (base / "sweep" / "tasks.csv").exists():
         tasks = pd.read_csv(base / "sweep" / "tasks.csv", keep_default_na=False)
-        seconds += float(pd.to_numeric(tasks.loc[tasks["status"].str.startswith("done"), "seconds"]).sum())
+        done = tasks[tasks["status"].str.startswith("done")]
+        seconds += float(pd.to_numeric(done["seconds"]).sum())
+        swept = set(zip(done["notebook"], done["job"]))
+    if (base / "timings.csv").exists():  # the runs no sweep task of the table counts already
+        times = pd.read_csv(base / "timings.csv", keep_default_na=False)
+        seconds += float(
+            times.loc[[(n, j) not in swept for n, j in zip(times["notebook"], times["job"])], "seconds"].sum()
+        )
     dates = sorted(d[:10] for d in dates if d)
     return {
         "dates": (dates[0], dates[-1]) if dates else None,
