@@ -617,4 +617,5 @@ def test_equivalence_is_found_without_an_effect_and_rarely_given_at_the_margin()
         for i in range(DATASETS):
             res = claims.Sample(rng.normal(effect, 1.0, 50), margin=0.5).interval(i, resamples=2000)
             found[effect] += decide(res.low, res.high, ">", 0.0, 0.5) == "equivalent"
+    print(f"equivalent found: no effect {found[0.0]}/{DATASETS}, effect at the margin {found[0.5]}/{DATASETS}")
     assert found[0.0] / DATASETS >= 0.8 and found[0.5] / DATASETS <= 0.06, found
