@@ -127,9 +127,12 @@ def test_block_split_merge_equals_one_process(notebook, smoke_sweep, accuracy_ru
 
 
 def test_a_sweep_killed_and_started_again_equals_an_uninterrupted_one(smoke_sweep, tmp_path):
+    """Stopped after its first task, run again: the finished task is kept, the rest run, and the merged tables
+    equal the uninterrupted sweep's, whose blocks are of one run each (a block of all three runs is the
+    population one process runs, which those blocks merge to: test_block_split_merge_equals_one_process)."""
     uninterrupted, _, _ = smoke_sweep
     args = ["sweep", "--preset", "smoke", "--only", "01_accuracy", "--env-ids", "CartPole-v1"]
-    args += ["--runs-per-task", "1", "--workers", "2", "--output-dir", str(tmp_path), "--quiet"]
+    args += ["--runs-per-task", "3", "--workers", "2", "--output-dir", str(tmp_path), "--quiet"]
     command = [sys.executable, "-m", "paperlib.runners.cli", *args]
     base = tmp_path / "smoke"
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -140,7 +143,7 @@ def test_a_sweep_killed_and_started_again_equals_an_uninterrupted_one(smoke_swee
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 130, output
     finished = {p.name: json.loads((p / "task.json").read_text()) for p in (base / "sweep" / "tasks").glob("[!.]*")}
-    assert 1 <= len(finished) < 5
+    assert 1 <= len(finished) < 3  # of two blocks (one per target) and their merge
     assert main(args) == 0
     log = (base / "sweep" / "sweep.log").read_text()
     assert "interrupted" in log and f"({len(finished)} done before" in log
