@@ -10,6 +10,7 @@ import pandas as pd
 from ..config import NotebookSpec
 from ..domains import CONTROL_ENV_IDS
 from ..evidence import report
+from ..evidence.progress import DOMAIN_NOTEBOOKS
 
 PAGE = "BESIDE_THE_PAPER.md"  # under outputs/, written by `paperlib headlines`
 KINDS = {
@@ -229,8 +230,8 @@ def _preset_values(notebook: str, params: tuple[str, ...]) -> str:
 def _figure_section(fig: PaperFigure, outputs: Path, claims: dict[str, pd.DataFrame]) -> list[str]:
     preset = "paper" if (outputs / "paper" / fig.notebook).exists() else "quick"
     why = "" if preset == "paper" else " (this notebook's paper preset has not been run)"
-    folders = [outputs / preset / fig.notebook / d for d in CONTROL_ENV_IDS] if fig.notebook != "03_breakout" else []
-    folders = [f for f in folders if f.exists()] or [outputs / preset / fig.notebook]
+    domains = CONTROL_ENV_IDS if fig.notebook in DOMAIN_NOTEBOOKS else ("",)
+    folders = [outputs / preset / fig.notebook / d for d in domains]
     lines = [
         f"## {fig.name} — `{fig.notebook}`",
         "",

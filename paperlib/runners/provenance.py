@@ -128,9 +128,8 @@ def engine_hash(root: Path | None = None) -> str:
 def computed(base: Path) -> dict[str, Any]:
     """What the results under ``base`` (outputs/<preset>/) record of their computation: the first and last
     date a table was written or a sweep task finished, the Python versions of the executed notebooks and
-    sweep tasks that say, and the core-hours: each notebook run's wall seconds (timings.csv; `paperlib
-    reproduce` gives each run one thread) that no finished sweep task (sweep/tasks.csv, each task's own seconds)
-    counts already."""
+    sweep tasks that say, and the core-hours: each finished task's own seconds (sweep/tasks.csv) and the wall
+    seconds of each notebook run (timings.csv) that no finished task counts already."""
     base = Path(base)
     dates = [
         read_meta(p.with_name(p.name.removesuffix(".meta.json"))).get("created_utc")
