@@ -8,7 +8,10 @@ episodes' matrix products in an identical population with ``torch.profiler`` (th
 ``addmm``, ``bmm``, ``baddbmm``, with their shapes) and times those same products alone, on
 contiguous random tensors of the recorded shapes, as many times as the episode made each. The floor
 is what the episode cannot go below without changing its work on a CPU; the ratio is the rest of the
-engine (autograd, optimizers, sampling, the environments) on top of it. The last line reads
+engine (autograd, optimizers, sampling, the environments) on top of it. Beside it, from the recording:
+the same products' time in place (operands fresh from the rest of the step, not hot in cache as
+alone), and the time the other ops take of their own; what is left of an episode is Python and the
+autograd engine between the ops. The last line reads
 "engine / matmul floor: 01 <x>, 02 <y>".
 """
 
@@ -31,11 +34,13 @@ from paperlib.runners.sweep import runs_per_task_of
 MATMULS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
 
 
-def matmul_calls(step) -> Counter:
-    """(op, input shapes) -> how many times one call of ``step`` makes it (outermost matmul events only)."""
+def matmul_calls(step) -> tuple[Counter, float, Counter]:
+    """One call of ``step`` recorded: (op, input shapes) -> how many times it makes each product (outermost
+    matmul events only); the seconds those products took in place; and the self seconds of every other op."""
     with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
         step()
     calls: Counter = Counter()
+    in_place, others = 0.0, Counter()
     for ev in prof.events():
         parent, nested = ev.cpu_parent, False
         while parent is not None:
@@ -43,7 +48,10 @@ def matmul_calls(step) -> Counter:
             parent = parent.cpu_parent
         if ev.name in MATMULS and not nested:
             calls[(ev.name, tuple(tuple(s) for s in ev.input_shapes if s))] += 1
-    return calls
+            in_place += ev.cpu_time_total / 1e6
+        elif not nested and ev.name.startswith("aten::"):
+            others[ev.name] += ev.self_cpu_time_total / 1e6
+    return calls, in_place, others
 
 
 def _operands(op: str, shapes: tuple[tuple[int, ...], ...]) -> list[torch.Tensor]:
@@ -79,11 +87,18 @@ def measure(name: str, make, warm: int, episodes: int, repeats: int) -> float:
     for _ in range(episodes):
         timed.step()
     engine = (time.perf_counter() - start) / episodes
-    calls = matmul_calls(lambda: [recorded.step() for _ in range(episodes)])
+    calls, in_place, others = matmul_calls(lambda: [recorded.step() for _ in range(episodes)])
     floor = floor_seconds(calls, repeats) / episodes
     print(
         f"{name}: {engine:.3f} s/episode (episodes {warm}..{warm + episodes - 1}), matmul floor {floor:.3f} s/episode "
         f"({sum(calls.values()) // episodes} products per episode, {len(calls)} shapes): {engine / floor:.2f}x",
+        flush=True,
+    )
+    top = ", ".join(f"{op[6:]} {sec / episodes:.3f}" for op, sec in others.most_common(5))
+    print(
+        f"  under the profiler, s/episode: the same products in place {in_place / episodes:.3f} "
+        f"({in_place / episodes / floor:.2f}x the floor); every other op's own time "
+        f"{sum(others.values()) / episodes:.3f}, the largest: {top}",
         flush=True,
     )
     return engine / floor

@@ -88,13 +88,13 @@ def dask_client():
 
 @pytest.fixture(scope="session")
 def smoke_sweep(tmp_path_factory, dask_client):
-    """A sweep of the smoke Cart Pole jobs of 01 (blocks of 1 run, both targets), 02 (each learner
+    """A sweep of the smoke Cart Pole jobs of 01 (blocks of 2 runs and of 1, both targets), 02 (each learner
     alone, 2 runs) and 05 (each setting and learner alone, 2 runs): ``(base, tasks, result)``, results
     under ``base`` = ``<root>/smoke``."""
     from paperlib.runners.sweep import build_tasks, run_sweep
 
     base = tmp_path_factory.mktemp("sweep") / "smoke"
-    tasks = build_tasks("smoke", ["01_accuracy"], ["CartPole-v1"], runs_per_task=1)
+    tasks = build_tasks("smoke", ["01_accuracy"], ["CartPole-v1"], runs_per_task=2)
     tasks += build_tasks("smoke", ["02_planning"], ["CartPole-v1"], runs_per_task=2)
     tasks += build_tasks("smoke", ["05_beyond"], ["CartPole-v1"], runs_per_task=2)
     return base, tasks, run_sweep(tasks, base, dask_client, progress=False)

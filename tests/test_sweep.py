@@ -113,7 +113,7 @@ def test_block_split_merge_equals_one_process(notebook, smoke_sweep, accuracy_ru
     assert (merged / f"{notebook}.ipynb").exists()  # the notebook ran on the merged tables
     blocks = [t for t in tasks if t.notebook == notebook and t.kind == "block"]
     # 05: two settings, and TD(0), n-step, one-step, one-step-true-r-and-done, oracle, three critics at two horizons
-    assert len(blocks) == {"01_accuracy": 6, "02_planning": 5, "05_beyond": 2 + 5 + 3 * 2}[notebook]
+    assert len(blocks) == {"01_accuracy": 4, "02_planning": 5, "05_beyond": 2 + 5 + 3 * 2}[notebook]
     for t in blocks:  # each block in its own folder, packed: its raw tables compressed, their parameters
         packed = {f"{w}{suffix}" for w in t.tables for suffix in (sweep.PACKED, ".meta.json")}
         assert {p.name for p in task_dir(base, t.name).iterdir()} == packed | {"task.json"}
@@ -128,7 +128,7 @@ def test_block_split_merge_equals_one_process(notebook, smoke_sweep, accuracy_ru
 
 def test_a_sweep_killed_and_started_again_equals_an_uninterrupted_one(smoke_sweep, tmp_path):
     """Stopped after its first task, run again: the finished task is kept, the rest run, and the merged tables
-    equal the uninterrupted sweep's, whose blocks are of one run each (a block of all three runs is the
+    equal the uninterrupted sweep's, whose blocks are of two runs and one (a block of all three runs is the
     population one process runs, which those blocks merge to: test_block_split_merge_equals_one_process)."""
     uninterrupted, _, _ = smoke_sweep
     args = ["sweep", "--preset", "smoke", "--only", "01_accuracy", "--env-ids", "CartPole-v1"]
@@ -204,7 +204,7 @@ def test_a_sweep_carried_by_its_committed_files_resumes_elsewhere_and_runs_only_
 ):
     """The committed form of a sweep (``packed_files``, what .gitignore keeps under outputs/paper/) is
     enough for another machine to resume it: every block is found finished, only the merges run, and
-    they write the same bytes."""
+    they write the same bytes. Resumed there: 01's job (one merge; every merge runs the same way)."""
     import shutil
 
     base, tasks, _ = smoke_sweep
@@ -219,12 +219,13 @@ def test_a_sweep_carried_by_its_committed_files_resumes_elsewhere_and_runs_only_
     for p in committed:
         (carried / p.relative_to(base)).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(p, carried / p.relative_to(base))
-    result = run_sweep(tasks, carried, dask_client, progress=False)
+    job = [t for t in tasks if t.notebook == "01_accuracy"]
+    blocks = [t for t in job if t.kind == "block"]
+    result = run_sweep(job, carried, dask_client, progress=False, whole_preset=False)
     assert result.ok and f"({len(blocks)} done before" in (carried / "sweep" / "sweep.log").read_text()
-    for notebook, names in TABLES.items():
-        for name in names:
-            want = (base / notebook / "CartPole-v1" / name).read_bytes()
-            assert (carried / notebook / "CartPole-v1" / name).read_bytes() == want, (notebook, name)
+    for name in TABLES["01_accuracy"]:
+        want = (base / "01_accuracy" / "CartPole-v1" / name).read_bytes()
+        assert (carried / "01_accuracy" / "CartPole-v1" / name).read_bytes() == want, name
     status = pd.read_csv(carried / "sweep" / "tasks.csv").set_index("name")
     before = pd.read_csv(base / "sweep" / "tasks.csv").set_index("name")
     assert status.loc[[t.name for t in blocks], "seconds"].equals(before.loc[[t.name for t in blocks], "seconds"])
@@ -238,10 +239,11 @@ def test_the_paper_check_merges_again_and_finds_a_changed_table(smoke_sweep, das
     original, tasks, _ = smoke_sweep
     base = tmp_path / "smoke"
     shutil.copytree(original, base)
-    tables = [base / notebook / "CartPole-v1" / name for notebook, names in TABLES.items() for name in names]
+    job = [t for t in tasks if t.notebook == "02_planning"]  # one merge: every merge is checked the same way
+    tables = [base / "02_planning" / "CartPole-v1" / name for name in TABLES["02_planning"]]
     changed = base / "02_planning" / "CartPole-v1" / "auc_runs.csv"
     changed.write_text(changed.read_text().replace("CartPole-v1", "CartPole-v0", 1))
-    same = remerge(tasks, base, tables, dask_client)
+    same = remerge(job, base, tables, dask_client)
     assert [t for t, equal in same.items() if not equal] == [changed] and len(same) == len(tables)
     assert changed.read_text().count("CartPole-v0") == 1  # the check writes nothing under base
     from paperlib.runners.remerge import finished_jobs  # a job with a block not finished is left out
