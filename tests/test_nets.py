@@ -125,17 +125,3 @@ def test_stacked_adam_step_without_gradients_changes_nothing():
     opt = StackedAdam([w], 1e-3, 2)
     opt.step()
     assert torch.equal(w, torch.ones(2, 1, 3)) and opt.t == 0
-
-
-def test_a_shared_step_count_is_the_old_behaviour_and_only_before_the_first_step():
-    w = torch.ones(4, 1, 2, requires_grad=True)
-    opt = StackedAdam([w], 1e-2, 2)
-    opt.share_step_count()
-    grad = torch.ones(4, 1, 2)
-    grad[1] = 0.0
-    opt.zero_grad()
-    (w * grad).sum().backward()
-    opt.step()
-    assert opt.row_steps().tolist() == [1, 1, 1, 1]  # row 1 counted a step it had no gradient for
-    with pytest.raises(RuntimeError, match="before the first step"):
-        opt.share_step_count()

@@ -33,7 +33,7 @@ def test_papermill_with_a_domain_gets_what_reproduce_gives_it(spec):
 def test_the_jupyter_defaults_are_the_default_domains_run():
     """No env_id: the preset's domain (Cart Pole), with everything the preset gives Cart Pole."""
     p = experiments.SPEC.resolve({"preset": "quick"})
-    assert (p.env_id, p.episodes, p.compare_targets, p.adam_check_episodes) == ("CartPole-v1", 100, True, 25)
+    assert (p.env_id, p.episodes, p.compare_targets) == ("CartPole-v1", 100, True)
     assert experiments.SPEC.resolve({"preset": "quick", "compare_targets": False}).compare_targets is False
 
 
@@ -49,8 +49,8 @@ def test_list_prints_each_domains_parameters(capsys):
     out = capsys.readouterr().out
     block = out[out.index("01_accuracy") : out.index("02_planning")]
     quick = block[block.index("[quick]") : block.index("[paper]")].splitlines()
-    assert quick[1].split() == ["env_id", "compare_targets", "adam_check_episodes", "episodes"]
-    assert quick[3].split() == ["Acrobot-v1", "False", "0", "50"]
+    assert quick[1].split() == ["env_id", "compare_targets", "episodes"]
+    assert quick[3].split() == ["Acrobot-v1", "False", "50"]
 
 
 def test_committed_results_record_the_parameters_their_preset_gives():

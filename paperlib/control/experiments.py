@@ -63,9 +63,6 @@ class AccuracyConfig:
     critic_lr: float | None = None  # None: the domain's (domains.Domain.critic_lr)
     transition_lr: float | None = None  # None: the appendix value (tuned for the one-step model)
     hyperparams: ControlHyperparams | None = None  # None: the appendix column of env_id
-    # True: every optimizer keeps one step count for all its networks, the behaviour before per-row
-    # counts (nets.StackedAdam), kept to measure what the change did.
-    shared_adam_steps: bool = False
     device: str = "cpu"  # where the population's tensors live (the environments run on the host)
     # Beyond the paper: which transition models learn beside the agent, and what of the state they and
     # the agent see (envs.OBSERVE). The paper's: the one-step and multi-step models, full observations.
@@ -179,31 +176,9 @@ class AccuracyExperiment(PopulationExperiment):
             "linear": lambda: LinearModel(self.streams, d, A, cfg.target, low=common["low"], high=common["high"]),
         }
         self.models = {name: build[name]() for name in cfg.models} if with_models else {}
-        if cfg.shared_adam_steps:
-            models = (m.opt for m in self.models.values() if hasattr(m, "opt"))
-            for opt in (self.agent.actor_opt, self.agent.critic_opt, *models):
-                opt.share_step_count()
 
     def measure(self, ep: Episodes) -> dict[str, HorizonErrors]:
         return {name: prediction_errors(model, ep, self.cfg.max_horizon) for name, model in self.models.items()}
-
-
-def adam_step_effect(cfg: AccuracyConfig, per_row: pd.DataFrame, episodes: int) -> pd.DataFrame:
-    """What per-row Adam step counts changed: the first ``episodes`` episodes of ``cfg`` run again with one
-    shared step count, against the same episodes of ``per_row`` (the errors of ``cfg`` as run).
-
-    Per (step count, model, horizon): the mean over runs of the AUC over those episodes.
-    """
-    shared = run_accuracy(replace(cfg, episodes=episodes, shared_adam_steps=True), progress=False).errors
-    parts = [("per network (now)", per_row[per_row["episode"] < episodes]), ("shared (before)", shared)]
-    auc = pd.concat(
-        [
-            e.groupby(["model", "horizon", "run"], as_index=False)["mse"].mean().assign(adam_steps=name)
-            for name, e in parts
-        ],
-        ignore_index=True,
-    )
-    return auc.groupby(["adam_steps", "model", "horizon"], as_index=False)["mse"].mean()
 
 
 def transition_kwargs(
@@ -338,15 +313,8 @@ def domain_presets(extra: Mapping[str, Mapping[str, Mapping[str, Any]]] | None =
     return out
 
 
-# Cart Pole also runs the other target (the delta/absolute comparison) and, above smoke, the first
-# episodes again with one shared Adam step count, where the shared count mattered.
-ACCURACY_DOMAINS = domain_presets(
-    {
-        "smoke": {"CartPole-v1": dict(compare_targets=True)},
-        "quick": {"CartPole-v1": dict(compare_targets=True, adam_check_episodes=25)},
-        "paper": {"CartPole-v1": dict(compare_targets=True, adam_check_episodes=25)},
-    }
-)
+# Cart Pole also runs the other target (the delta/absolute comparison).
+ACCURACY_DOMAINS = domain_presets({preset: {"CartPole-v1": dict(compare_targets=True)} for preset in PRESETS})
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -359,7 +327,6 @@ class AccuracyParams(NotebookParams):
     max_horizon: int
     target: str
     compare_targets: bool
-    adam_check_episodes: int
     device: str
     first_run: int
     from_sweep: bool
@@ -374,7 +341,7 @@ def _accuracy_blocks(p: AccuracyParams, runs_per_task: int) -> list[Block]:
         suffix = "" if target == p.target else f"_{target}"
         tables = {"accuracy.csv": f"accuracy{suffix}.csv", "returns.csv": f"returns{suffix}.csv"}
         for first, count in run_blocks(p.runs, runs_per_task):
-            params = dict(target=target, first_run=first, runs=count, compare_targets=False, adam_check_episodes=0)
+            params = dict(target=target, first_run=first, runs=count, compare_targets=False)
             label = f"{target}-runs{first}-{first + count - 1}"
             blocks.append(Block(params, tables, work=count * p.episodes * p.max_horizon, label=label))
     return blocks
@@ -387,7 +354,6 @@ _ACCURACY_QUICK = dict(
     max_horizon=20,
     target="delta",
     compare_targets=False,
-    adam_check_episodes=0,
     device="cpu",
     first_run=0,
     from_sweep=False,
@@ -402,18 +368,11 @@ SPEC = NotebookSpec(
         Param("max_horizon", "int", "largest prediction horizon H (= multi-step functions n)", minimum=1),
         Param("target", "str", "what both models regress", TARGETS),
         Param("compare_targets", "bool", "also run the other target setting and compare"),
-        Param(
-            "adam_check_episodes",
-            "int",
-            "first episodes run again with one shared Adam step count, to show "
-            "what per-network step counts changed (0: skip)",
-            minimum=0,
-        ),
         CONTROL_DEVICE_PARAM,
         *BLOCK_PARAMS,
     ),
     presets={
-        "smoke": {**_ACCURACY_QUICK, "runs": 3, "episodes": 4, "max_horizon": 5, "adam_check_episodes": 2},
+        "smoke": {**_ACCURACY_QUICK, "runs": 3, "episodes": 4, "max_horizon": 5},
         "quick": _ACCURACY_QUICK,
         "paper": {**_ACCURACY_QUICK, "runs": 50, "max_horizon": 30},
     },

@@ -159,10 +159,6 @@ class AdamGroups:
     def __init__(self, nets: HeadGroups, lr: float | Sequence[float], runs: int):
         self.opts = [StackedAdam(net.parameters(), lr, runs) for net in nets.nets]
 
-    def share_step_count(self) -> None:
-        for opt in self.opts:
-            opt.share_step_count()
-
     def minimise(self, loss: torch.Tensor) -> None:
         for opt in self.opts:
             opt.zero_grad()
@@ -239,13 +235,6 @@ class StackedAdam:
     def zero_grad(self) -> None:
         for p in self.params:
             p.grad = None
-
-    def share_step_count(self) -> None:
-        """Before the first step: count steps from the first call for every row, one count for all
-        (the behaviour before per-row counts, kept to measure what they change)."""
-        if self.t:
-            raise RuntimeError("share_step_count() must be called before the first step")
-        self.first_step.fill_(1)
 
     def row_steps(self) -> torch.Tensor:
         """Each row's own step count: the steps since (and including) its first non-zero gradient."""
