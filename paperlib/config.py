@@ -316,6 +316,9 @@ class NotebookSpec:
     # How `paperlib sweep` splits a job (its resolved parameters, runs per task) into blocks; None: the
     # job is one task. A notebook with blocks takes BLOCK_PARAMS.
     blocks: Callable[[Any, int], Sequence[Block]] | None = None
+    # What a block runs instead of the notebook (in a sweep worker's own process): the function the
+    # notebook's cells call to compute and write its raw tables, (parameters, folder, progress) -> result.
+    block_tables: Callable[[Any, Path, bool], Any] | None = None
     # Raw table -> the function that puts its rows in the notebook's order: a merge of blocks applies
     # it, and so does the one-process run, so that both write the same file.
     table_order: Mapping[str, Callable[[Any], Any]] = field(default_factory=dict)
@@ -337,6 +340,7 @@ class NotebookSpec:
             unknown = set(values) - names
             assert not unknown, f"{self.name}: preset {preset} sets unknown {sorted(unknown)}"
         assert not self.domains or self.domain_param, f"{self.name}: domains without a domain_param"
+        assert (self.blocks is None) == (self.block_tables is None), f"{self.name}: blocks need block_tables"
         for preset, per_domain in self.domains.items():
             assert preset in self.presets, (self.name, preset)
             assert set(per_domain) <= set(self.domain_values()), (self.name, preset, sorted(per_domain))

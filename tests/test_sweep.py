@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -388,8 +389,21 @@ def test_a_failed_task_keeps_its_error_notebook_and_leaves_no_folder(tmp_path, m
         sweep.execute_task(bad, str(tmp_path))
     error = str(failed.value)
     assert "ParameterError" in error and "'n_states'" in error
-    kept = error.split("error notebook: ")[1].rstrip(")")
+    kept = error.split("kept: ")[1].rstrip(")")
     assert kept.endswith("00_theory.failed.ipynb") and os.path.exists(kept)
+    assert not task_dir(tmp_path, bad.name).exists() and not list((tmp_path / "sweep" / "tasks").glob(".*"))
+
+
+def test_a_failed_block_keeps_its_traceback_and_leaves_no_folder(tmp_path):
+    """A block runs in the worker's process, without a notebook: what it leaves is its traceback."""
+    block = next(t for t in build_tasks("smoke", ["01_accuracy"], ["CartPole-v1"]) if t.kind == "block")
+    bad = Task(block.notebook, "smoke", block.job, "block", {**block.parameters, "runs": 0}, block.tables)
+    with pytest.raises(sweep.TaskFailed) as failed:
+        sweep.execute_task(bad, str(tmp_path))
+    error = str(failed.value)
+    assert "ParameterError" in error and "'runs'" in error
+    kept = Path(error.split("kept: ")[1].rstrip(")"))
+    assert kept.name == "traceback.txt" and "ParameterError" in kept.read_text()
     assert not task_dir(tmp_path, bad.name).exists() and not list((tmp_path / "sweep" / "tasks").glob(".*"))
 
 

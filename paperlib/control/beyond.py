@@ -29,15 +29,14 @@ from ..domains import CONTROL_ENV_IDS, domain
 from ..util.results import check_rows, ordered, read_meta
 from .dynamics import ORACLE_ENV_IDS
 from .envs import OBSERVE
-from .experiments import MODELS, TUNING_SEED, AccuracyConfig, run_accuracy
+from .experiments import MODELS, TUNING_SEED, AccuracyConfig, run_accuracy, save_accuracy
 from .planning import ALL_CRITICS, TRUE_RT_CRITICS
 from .planning_experiment import (
     PLANNING_CRITICS,
     PlanningResult,
-    load_planning,
     planning_order,
+    planning_tables,
     populations,
-    run_planning_grid,
 )
 
 PARTS = ("accuracy", "planning")  # what a run of 05 computes (a sweep block computes one)
@@ -176,19 +175,24 @@ def planning_config(p: BeyondParams) -> dict[str, Any]:
 
 
 def accuracy_part(p: BeyondParams, out: Path, progress: bool = True) -> AccuracyTables | None:
-    """The accuracy part of this run: computed, read from a sweep's merge, or None if ``p.parts`` lacks it."""
+    """The accuracy part of this run, its raw tables written in ``out`` (accuracy.csv, returns.csv):
+    computed, read from a sweep's merge, or None if ``p.parts`` lacks it."""
     if "accuracy" not in p.parts:
         return None
-    return load_beyond_accuracy(p, out) if p.from_sweep else run_beyond_accuracy(p, progress)
+    tables = load_beyond_accuracy(p, out) if p.from_sweep else run_beyond_accuracy(p, progress)
+    save_accuracy(tables, out, p.as_dict())
+    return tables
 
 
 def planning_part(p: BeyondParams, out: Path, progress: bool = True) -> PlanningResult | None:
-    """The planning part of this run: computed, read from a sweep's merge, or None if ``p.parts`` lacks it."""
-    if "planning" not in p.parts:
-        return None
-    if p.from_sweep:
-        return load_planning(p, out)
-    return run_planning_grid(progress=progress, **planning_config(p))
+    """The planning part of this run, its raw tables written in ``out`` (``planning_tables``): computed,
+    read from a sweep's merge, or None if ``p.parts`` lacks it."""
+    return planning_tables(p, out, progress, planning_config) if "planning" in p.parts else None
+
+
+def beyond_tables(p: BeyondParams, out: Path, progress: bool = True) -> tuple[Any, Any]:
+    """The raw tables of the parts ``p.parts`` names (a sweep's block computes one), written in ``out``."""
+    return accuracy_part(p, out, progress), planning_part(p, out, progress)
 
 
 def observation_table(env_ids: tuple[str, ...] = CONTROL_ENV_IDS) -> pd.DataFrame:
@@ -309,6 +313,7 @@ SPEC = BeyondSpec(
     },
     domains=BEYOND_DOMAINS,
     blocks=_beyond_blocks,
+    block_tables=beyond_tables,
     config=BeyondParams,
     domain_param="env_id",
     table_order={

@@ -31,7 +31,7 @@ from ..config import (
     torch_threads,
 )
 from ..domains import CONTROL_ENV_IDS, domain
-from ..util.results import check_rows, ordered, read_meta
+from ..util.results import check_rows, ordered, read_meta, save_csv
 from ..util.rng import RunStreams, run_seeds
 from .agent import MeanActorCritic, TargetFn
 from .buffers import PopulationBuffer
@@ -299,6 +299,21 @@ def load_accuracy(cfg: AccuracyConfig, out: Path, suffix: str = "") -> AccuracyR
     return AccuracyResult(cfg, err, returns, float(read_meta(paths[0]).get("seconds", float("nan"))))
 
 
+def save_accuracy(result: AccuracyResult | Any, out: Path, params: Mapping[str, Any]) -> None:
+    """An accuracy run's raw tables in ``out``: accuracy.csv (with its seconds) and returns.csv."""
+    save_csv(result.errors, out / "accuracy.csv", params, seconds=result.seconds)
+    save_csv(result.returns, out / "returns.csv", params)
+
+
+def accuracy_tables(p: AccuracyParams, out: Path, progress: bool = True) -> AccuracyResult:
+    """The raw tables of a run of 01 (a block's, in a sweep), written in ``out``: computed, or with
+    ``p.from_sweep`` read from what the sweep merged there."""
+    cfg = accuracy_config(p)
+    result = load_accuracy(cfg, out) if p.from_sweep else run_accuracy(cfg, progress)
+    save_accuracy(result, out, p.as_dict())
+    return result
+
+
 def domain_presets(extra: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None) -> dict[str, dict[str, dict]]:
     """A control notebook's ``NotebookSpec.domains``: each preset's episodes per domain
     (``domains.Domain.episodes``), with ``extra`` (preset -> domain -> parameters) on top."""
@@ -378,6 +393,7 @@ SPEC = NotebookSpec(
     },
     domains=ACCURACY_DOMAINS,
     blocks=_accuracy_blocks,
+    block_tables=accuracy_tables,
     config=AccuracyParams,
     domain_param="env_id",
     table_order={"accuracy.csv": error_order, "returns.csv": return_order},

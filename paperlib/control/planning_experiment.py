@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import pandas as pd
 import torch
@@ -32,7 +32,7 @@ from ..config import (
 )
 from ..critics import CRITIC_RECORDS
 from ..domains import CONTROL_ENV_IDS, TerminationHyperparams, domain
-from ..util.results import check_rows, ordered
+from ..util.results import check_rows, ordered, save_csv
 from ..util.rng import run_seeds
 from .dynamics import true_dynamics
 from .envs import Episodes, check_env_id, time_sum
@@ -481,6 +481,22 @@ def load_planning(p: PlanningParams, out: Path) -> PlanningResult:
     return PlanningResult(returns, diagnostics, seconds)
 
 
+def planning_tables(
+    p: PlanningParams | Any, out: Path, progress: bool = True, config: Callable[[Any], dict] | None = None
+) -> PlanningResult:
+    """The raw tables of a planning run (a block's, in a sweep), written in ``out``: planning.csv,
+    diagnostics.csv and timings.csv, computed from ``config(p)`` (None: ``planning_config``), or with
+    ``p.from_sweep`` read from what the sweep merged there."""
+    result = (
+        load_planning(p, out)
+        if p.from_sweep
+        else run_planning_grid(progress=progress, **(config or planning_config)(p))
+    )
+    for name, table in (("planning", result.returns), ("diagnostics", result.diagnostics), ("timings", result.seconds)):
+        save_csv(table, out / f"{name}.csv", p.as_dict())
+    return result
+
+
 def _planning_blocks(p: PlanningParams, runs_per_task: int) -> list[Block]:
     """A job of 02 as sweep tasks: each population of ``populations`` (a critic over the horizons it
     shares one population for, or the multi-step model at one n) alone, its runs in blocks. Run r
@@ -576,6 +592,7 @@ SPEC = PlanningSpec(
     },
     domains=domain_presets(),
     blocks=_planning_blocks,
+    block_tables=planning_tables,
     config=PlanningParams,
     domain_param="env_id",
     table_order={"planning.csv": planning_order, "diagnostics.csv": planning_order},

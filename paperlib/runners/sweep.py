@@ -3,7 +3,8 @@
 `paperlib sweep` cuts a preset into blocks and merges; `paperlib reproduce` runs each job whole
 (``reproduce``), through the same loop (``run_sweep``).
 
-A *block* task runs a notebook on part of a job (a block of runs of one population) into its own folder
+A *block* task computes part of a job (a block of runs of one population) in the worker's process, with the
+function its notebook's cells call for their raw tables (``run_block``), into its own folder
 ``<base>/sweep/tasks/<name>/``, named from a hash of everything that defines it; the folder appears,
 by one rename, only when the run has finished, holding only what a merge reads (``pack_block``): the
 form committed under ``outputs/paper/``, so a sweep resumes on any machine that has it. A *merge*
@@ -28,6 +29,7 @@ import shutil
 import signal
 import socket
 import time
+import traceback
 import uuid
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
@@ -36,7 +38,7 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import pandas as pd
 
-from ..config import Block, NotebookSpec, Param, repo_root
+from ..config import Block, NotebookSpec, Param, repo_root, torch_threads
 from ..domains import CONTROL_ENV_IDS, DOMAINS
 from ..util import provenance
 from ..util.results import meta_path, read_meta, save_csv, write_json
@@ -53,10 +55,7 @@ DEFAULT_RETRIES = 2
 CONNECT_TIMEOUT_S = 5
 # What connect() adds to the environment of the workers it starts (see there): glibc's mmap threshold.
 WORKER_ENV = {"MALLOC_MMAP_THRESHOLD_": str(32 * 2**20)}
-# A notebook run's fixed cost, the kernel's start and imports, which every task pays (a smoke-size run is
-# mostly that); a merge task's notebook reads tables instead of running.
-TASK_OVERHEAD_S = 8.0
-MERGE_SECONDS = 20.0
+MERGE_SECONDS = 20.0  # a merge's notebook reads tables instead of running
 POLL_S = 2.0  # how often the sweep looks for finished tasks: a task takes seconds to hours
 # A finished block keeps each raw table xz-compressed (``<table>.xz``): 2.5-11 bytes a row for accuracy,
 # planning and returns, 35-44 for a model-based learner's diagnostics, 3-20x less than the CSV.
@@ -295,7 +294,8 @@ class TaskFailed(RuntimeError):
 
 
 def execute_task(task: Task, base: str) -> dict[str, Any]:
-    """Run one task (on a Dask worker, or anywhere); returns its record. Single-threaded kernels."""
+    """Run one task (on a Dask worker, or anywhere); returns its record. A block computes its tables in
+    this process (``run_block``); a merge or whole task runs its notebook, in a single-threaded kernel."""
     one_thread()
     base_path = Path(base)
     spec = specs_by_name([task.notebook])[0]
@@ -303,15 +303,19 @@ def execute_task(task: Task, base: str) -> dict[str, Any]:
     partial.mkdir(parents=True)
     start = time.perf_counter()
     out = partial if task.kind == "block" else task.output_dir(base_path)
+    engine = engine_version(task.notebook, block=task.kind == "block")
     try:
-        if task.kind == "merge":
-            merge_tables(spec, task, base_path)
-        run_notebook(spec, task.preset, task.parameters, out, log_output=False, progress_bar=False)
+        if task.kind == "block":
+            run_block(spec, task, out, engine)
+        else:
+            if task.kind == "merge":
+                merge_tables(spec, task, base_path)
+            run_notebook(spec, task.preset, task.parameters, out, log_output=False, progress_bar=False)
     except BaseException as err:
         raise TaskFailed(_failure(task, base_path, out, partial, err)) from None
     record = {
         "name": task.name,
-        "engine": engine_version(task.notebook, block=task.kind == "block"),
+        "engine": engine,
         **{k: v for k, v in provenance.record(repo_root()).items() if k != "packages"},
         "seconds": round(time.perf_counter() - start, 2),
         "host": socket.gethostname(),
@@ -331,6 +335,25 @@ def execute_task(task: Task, base: str) -> dict[str, Any]:
             raise
         shutil.rmtree(partial, ignore_errors=True)
     return record
+
+
+_LOADED: dict[str, dict[str, Any]] = {}  # notebook -> the block engine version this process first ran
+
+
+def run_block(spec: NotebookSpec, task: Task, out: Path, engine: dict[str, Any]) -> None:
+    """A block's raw tables, written in ``out`` by the function its notebook's cells call
+    (``NotebookSpec.block_tables``), here, with one thread as a notebook kernel of the sweep has: the
+    notebook's bytes without a kernel's start. A worker keeps the modules it imported, so a block refuses
+    to run on an engine changed on disk since this process first ran one of its notebook's blocks."""
+    first = _LOADED.setdefault(task.notebook, engine)
+    if comparable(first) != comparable(engine):
+        raise RuntimeError(
+            f"the engine of {task.notebook} changed on disk after this process imported it ({first['sources']} "
+            f"then, {engine['sources']} now): start the sweep again to run its blocks with today's code"
+        )
+    p = spec.resolve({**task.parameters, "preset": task.preset, "output_dir": str(out)})
+    with torch_threads(1):
+        spec.block_tables(p, out, False)
 
 
 def pack_block(task: Task, folder: Path) -> list[Path]:
@@ -362,16 +385,19 @@ def packed_files(base: Path, tasks: Sequence[Task]) -> list[Path]:
 
 
 def _failure(task: Task, base: Path, out: Path, partial: Path, err: BaseException) -> str:
-    """Keep a failed attempt's error notebook under sweep/failed/ and say what went wrong."""
+    """Keep what a failed attempt left under sweep/failed/ (a notebook's error notebook, a block's
+    traceback) and say what went wrong."""
     failed = sweep_dir(base) / "failed" / f"{task.name}.{time.strftime('%Y%m%d-%H%M%S')}.{uuid.uuid4().hex[:4]}"
     failed.mkdir(parents=True)
     notebook = out / f"{task.notebook}.failed.ipynb"
     if notebook.exists():
-        shutil.move(notebook, failed / notebook.name)
+        kept = Path(shutil.move(notebook, failed / notebook.name))
+    else:
+        kept = failed / "traceback.txt"
+        kept.write_text("".join(traceback.format_exception(err)))
     shutil.rmtree(partial, ignore_errors=True)
     what = getattr(err, "ename", type(err).__name__), getattr(err, "evalue", str(err))
-    kept = failed / notebook.name if (failed / notebook.name).exists() else failed
-    return f"{task.name}: {what[0]}: {str(what[1]).strip()[:300]} (error notebook: {kept})"
+    return f"{task.name}: {what[0]}: {str(what[1]).strip()[:300]} (kept: {kept})"
 
 
 def merge_tables(spec: NotebookSpec, task: Task, base: Path) -> list[Path]:
@@ -431,7 +457,7 @@ def estimate_seconds(tasks: Sequence[Task], base: Path) -> pd.Series:
         key = (task.notebook, task.job, preset)
         if key not in work_of:
             work_of[key] = sum(t.work for t in _job_blocks(task, preset))
-        return TASK_OVERHEAD_S + seconds * task.work / work_of[key]
+        return seconds * task.work / work_of[key]
 
     out = []
     for task in tasks:
