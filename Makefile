@@ -27,10 +27,13 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check paperlib tests benchmarks
 
 # The linter first, then the tests (they run every notebook once at the smoke preset under papermill,
-# fixtures in tests/conftest.py) and nbval over 00_theory, the notebook whose stored outputs are checked.
+# fixtures in tests/conftest.py) and nbval over 00_theory, the notebook whose stored outputs are checked:
+# on TEST_WORKERS processes (pytest-xdist; the tests of one shared fixture on one), one thread each.
+TEST_WORKERS ?= 2
 test: lint
-	PAPERLIB_PRESET=smoke MPLBACKEND=Agg $(BIN)/python -m pytest tests notebooks/00_theory.ipynb \
-		--nbval-lax --nbval-current-env -p no:randomly -q --durations=15
+	PAPERLIB_PRESET=smoke MPLBACKEND=Agg OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(BIN)/python -m pytest tests \
+		notebooks/00_theory.ipynb --nbval-lax --nbval-current-env -p no:randomly -q --durations=15 \
+		-n $(TEST_WORKERS) --dist loadgroup
 
 # Outside `make test` (minutes): the committed paper-preset blocks merged again in a scratch folder; every
 # table committed under outputs/paper/01_accuracy and 02_planning must come out byte for byte (the jobs

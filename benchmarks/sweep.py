@@ -2,12 +2,15 @@
 
 Not a test: it prints what it measured in this one run. Usage: python benchmarks/sweep.py
 (make benchmark). The grid is the smoke preset's Cart Pole jobs of 01 and 02 in blocks of one run
-(20 tasks); the last line reads "sweep speed-up, 2 workers vs 1: <x>x".
+(20 tasks); before it, one block of each is timed in this process (as a sweep's worker runs it) against
+its notebook run by papermill (as blocks ran before), interleaved, best of three; the last line reads
+"sweep speed-up, 2 workers vs 1: <x>x".
 
 ``--paper-costs E [--runs R ...] [--env-ids ...]`` instead runs one block task (of R runs, default
 10) of each kind of the paper preset for its first E episodes, one at a time on one core, and prints
 the episode loop's seconds per episode and per run-episode (as the notebook records it), the rest of
-the task (kernel start, imports, figures) and the task's cost extrapolated to the preset's episodes.
+the task (building the population, writing its tables) and the task's cost extrapolated to the preset's
+episodes.
 Early episodes are the short ones, so the extrapolation is a lower bound: the models' minibatches per
 episode are fixed, but measuring and acting grow with an episode's length.
 """
@@ -24,6 +27,7 @@ from pathlib import Path
 import pandas as pd
 
 from paperlib.domains import CONTROL_ENV_IDS, domain
+from paperlib.runners.execution import one_thread, run_notebook, specs_by_name
 from paperlib.runners.sweep import Task, build_tasks, connect, execute_task, run_sweep
 
 
@@ -59,6 +63,29 @@ def paper_task(tasks: list[Task], env_id: str, critic: str | None, n: int | None
     raise LookupError((env_id, critic, n))
 
 
+def block_in_place(repeats: int = 3) -> None:
+    """One smoke block of 01 and of 02: in this process (``execute_task``) against its notebook."""
+    one_thread()
+    tasks = small_grid()
+    for notebook in ("01_accuracy", "02_planning"):
+        task = next(t for t in tasks if t.kind == "block" and t.notebook == notebook)
+        spec = specs_by_name([notebook])[0]
+        here, kernel = [], []
+        for _ in range(repeats):
+            with tempfile.TemporaryDirectory() as tmp:
+                start = time.perf_counter()
+                execute_task(task, tmp)
+                here.append(time.perf_counter() - start)
+            with tempfile.TemporaryDirectory() as tmp:
+                start = time.perf_counter()
+                run_notebook(spec, task.preset, task.parameters, Path(tmp), log_output=False, progress_bar=False)
+                kernel.append(time.perf_counter() - start)
+        print(
+            f"  {notebook} block {task.label}: {min(here):.1f} s in this process, {min(kernel):.1f} s as a notebook: "
+            f"{min(kernel) / min(here):.1f}x"
+        )
+
+
 def paper_costs(episodes: int, runs: list[int], env_ids: list[str]) -> None:
     tasks = build_tasks("paper", ["01_accuracy", "02_planning"])
     # 01; then 02's populations: TD(0), the n-step and one-step critics over all horizons at once, the
@@ -78,7 +105,7 @@ def paper_costs(episodes: int, runs: list[int], env_ids: list[str]) -> None:
                 with tempfile.TemporaryDirectory() as tmp:
                     wall = execute_task(short, tmp)["seconds"]
                     loop = experiment_seconds(Path(tmp), short)
-                per, start = loop / episodes, wall - loop  # start: the kernel, imports, figures, claims
+                per, start = loop / episodes, wall - loop  # start: the population built, its tables written
                 full = task.parameters.get("episodes", domain(env_id).episodes["paper"])
                 name = "01 accuracy, H = 30" if critic is None else f"02 {critic}"
                 name += f" n={n}" if n else " n=all" if critic in ("model_free_nstep", "one_step") else ""
@@ -107,8 +134,10 @@ def main() -> None:
     if args.paper_costs:
         paper_costs(args.paper_costs, args.runs, args.env_ids)
         return
+    print("a block in the worker's process against its notebook (smoke, Cart Pole, best of 3):")
+    block_in_place()
     tasks = small_grid()
-    print(f"sweep of {len(tasks)} notebook-run tasks (smoke preset, Cart Pole, 01 and 02, blocks of one run)")
+    print(f"sweep of {len(tasks)} tasks (smoke preset, Cart Pole, 01 and 02, blocks of one run)")
     one = timed_sweep(tasks, 1)
     two = timed_sweep(tasks, 2)
     print(f"  1 worker:  {one:6.1f} s ({one / len(tasks):.1f} s per task)")

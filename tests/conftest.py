@@ -1,10 +1,28 @@
 """Shared fixtures: results of every test go to a temporary output root; notebook runs and sweeps that several
-tests read are made once per session."""
+tests read are made once per session (under pytest-xdist, once per worker: the tests that read one go to one
+worker, ``pytest_collection_modifyitems``)."""
 
 import pytest
 
 # The notebooks `smoke_reproduce` runs: the CLI test checks the run, the Breakout test its results.
 REPRODUCED = ("00_theory", "03_breakout", "04_report")
+# The session fixtures each worker would make again: the tests that read one of a group run on one worker.
+GROUPS = {
+    "sweep": ("smoke_sweep", "dask_client", "accuracy_run", "planning_run", "beyond_run"),
+    "reproduce": ("smoke_reproduce",),
+}
+
+
+@pytest.hookimpl(tryfirst=True)  # before pytest-xdist reads the groups (--dist loadgroup)
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.suffix == ".ipynb":  # nbval: a notebook's cells run in order in one kernel
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+            continue
+        for group, fixtures in GROUPS.items():
+            if set(fixtures) & set(getattr(item, "fixturenames", ())):
+                item.add_marker(pytest.mark.xdist_group(group))
+                break
 
 
 @pytest.fixture(autouse=True)
