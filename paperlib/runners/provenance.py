@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-import nbformat
 import pandas as pd
 
 from ..config import repo_root
@@ -89,6 +88,8 @@ def preset_provenance(base: Path, root: Path | None = None) -> pd.DataFrame:
     notebook; with whether today's engine is theirs and, where not, the engine modules changed since
     their commit (``util.provenance.changed_files``): a block's engine is its experiment's modules,
     figures excluded (``sweep.engine_version``); a notebook's, every module it runs (``publish.stamp``)."""
+    import nbformat
+
     root = root or repo_root()
     base = Path(base)
     records = [json.loads(p.read_text()) for p in sorted((base / "sweep" / "tasks").glob("*/task.json"))]
@@ -130,6 +131,8 @@ def computed(base: Path) -> dict[str, Any]:
     date a table was written or a sweep task finished, the Python versions of the executed notebooks and
     sweep tasks that say, and the core-hours: each finished task's own seconds (sweep/tasks.csv) and the wall
     seconds of each notebook run (timings.csv) that no finished task counts already."""
+    import nbformat
+
     base = Path(base)
     dates = [
         read_meta(p.with_name(p.name.removesuffix(".meta.json"))).get("created_utc")

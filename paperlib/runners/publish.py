@@ -8,13 +8,16 @@ import html
 import json
 import re
 from pathlib import Path
-from typing import Sequence
-
-import nbformat
+from typing import TYPE_CHECKING, Sequence
 
 from ..config import repo_root, results_dir
 from ..util import provenance
 from ..util.results import atomic_write
+
+# nbformat is imported where it is used: it loads jsonschema's format checkers (1.5 s), which a
+# notebook's kernel, importing this module through runners.provenance, never needs.
+if TYPE_CHECKING:
+    import nbformat
 
 STAMP = "paperlib"  # the executed notebook's metadata key
 
@@ -37,6 +40,8 @@ def engine_modules(notebook: Path, root: Path | None = None) -> list[Path]:
     """The paperlib modules a notebook can run: those its code cells import, the modules they import
     in turn (imports inside functions included) and their packages' ``__init__``, but ``runners/``,
     which decides how a notebook is started, never what it computes or draws."""
+    import nbformat
+
     package = (root or repo_root()) / "paperlib"
     nb = nbformat.read(notebook, as_version=4)
     code = "\n".join(
@@ -89,6 +94,8 @@ def modules_stamp(modules: list[Path], root: Path | None = None, figures: bool =
 
 def notebook_stamp(notebook: Path) -> str:
     """A hash of a notebook's cells (their kinds and sources), whatever outputs it holds."""
+    import nbformat
+
     nb = nbformat.read(notebook, as_version=4)
     h = hashlib.sha256()
     for cell in nb.cells:
@@ -98,6 +105,8 @@ def notebook_stamp(notebook: Path) -> str:
 
 def stamp(executed: Path, source_notebook: Path, preset: str, job: str) -> None:
     """Record in an executed notebook's metadata the code and the notebook source that produced it."""
+    import nbformat
+
     nb = nbformat.read(executed, as_version=4)
     nb.metadata[STAMP] = {
         "sources": source_stamp(source_notebook),
@@ -111,6 +120,8 @@ def stamp(executed: Path, source_notebook: Path, preset: str, job: str) -> None:
 
 def stale(notebooks: list[Path]) -> list[str]:
     """The executed notebooks whose stamp is not the committed code's and notebook's (names)."""
+    import nbformat
+
     out = []
     for path in notebooks:
         meta = nbformat.read(path, as_version=4).metadata.get(STAMP, {})
@@ -135,6 +146,8 @@ def _for_readers(nb: nbformat.NotebookNode) -> nbformat.NotebookNode:
 def relative_paths(nb: nbformat.NotebookNode) -> nbformat.NotebookNode:
     """``nb`` with the checkout that ran it (papermill's ``input_path`` up to ``notebooks/``) cut from every
     string: its parameters, outputs and metadata name repository paths, never the machine's."""
+    import nbformat
+
     source = str(nb.metadata.get("papermill", {}).get("input_path") or "")
     head, found, _ = source.rpartition("notebooks/")
     if not found or not head.startswith("/"):
@@ -155,6 +168,8 @@ def relative_paths(nb: nbformat.NotebookNode) -> nbformat.NotebookNode:
 def collect(base: Path) -> list[Path]:
     """Copy every executed notebook under ``base`` (outputs/<preset>/) into ``base``/notebooks/, named
     <notebook>.ipynb or <notebook>--<env_id>.ipynb, for readers."""
+    import nbformat
+
     base = Path(base)
     out = []
     for executed in sorted(base.glob("[0-9][0-9]_*/**/[0-9][0-9]_*.ipynb")):
@@ -196,6 +211,7 @@ def build_site(outputs: Path, site: Path, presets: Sequence[str] = ("quick", "pa
     import shutil
 
     import jupyter_server_mathjax
+    import nbformat
     from nbconvert import HTMLExporter
 
     site = Path(site)
