@@ -83,8 +83,11 @@ def register(d: Domain) -> Domain:
 
 
 def label(env_id: str) -> str:
-    """The name of ``env_id`` in figures and reports (the id itself if it is not registered)."""
-    return DOMAINS[env_id].label if env_id in DOMAINS else env_id
+    """The name of ``env_id`` in figures and reports; an id not registered here (Breakout's) without its
+    namespace and version: "ALE/Breakout-v5" is "Breakout"."""
+    if env_id in DOMAINS:
+        return DOMAINS[env_id].label
+    return env_id.rpartition("/")[2].rpartition("-v")[0] or env_id
 
 
 def domain(env_id: str) -> Domain:

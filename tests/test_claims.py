@@ -597,6 +597,9 @@ def test_caveats_name_disagreeing_scopes_a_failed_control_and_an_unconfirmed_win
     assert summary.startswith("**Reproduces:** long horizon (Acrobot); multi beats td0 (Acrobot).")
     assert "**Does not:** long horizon (Cart Pole); equal within the claim's margin: none." in summary
     assert "multi beats best model free (Acrobot)" in summary
+    counted = report.summary_counts(pd.DataFrame(rows))  # the second half is not a primary scope
+    assert counted.startswith("Of 5 verdicts") and "2 reproduce the paper, 1 do not, 0 are equal" in counted
+    assert counted.endswith("and 2 cannot be told at this preset.")
 
 
 def test_accuracy_and_breakout_claims_refuse_duplicates():

@@ -13,7 +13,6 @@ from . import report
 
 # The notebooks that write their summaries once per control domain, each in its domain's subfolder.
 DOMAIN_NOTEBOOKS = ("01_accuracy", "02_planning", "05_beyond")
-SWEEP_TABLE = Path("sweep") / "tasks.csv"  # `paperlib sweep`'s status of every task of a preset
 # The notebooks `paperlib sweep` computes at the paper preset, whose paper-scale lines the README gives.
 PAPER_SCALE = ("00_theory", "01_accuracy", "02_planning")
 SECTION = "## What this preset has computed"
@@ -32,19 +31,9 @@ def completeness(base: Path) -> pd.DataFrame:
             written = (Path(base) / notebook / domain / first).exists()
             rows.append({"notebook": notebook, "domain": domain, "summaries": "written" if written else "missing"})
     out = pd.DataFrame(rows)
-    path = Path(base) / SWEEP_TABLE
-    if path.exists():
-        tasks = pd.read_csv(path, keep_default_na=False, na_values=[""])
-        tasks["job"] = tasks["job"].fillna("")
-        jobs = tasks.groupby(["notebook", "job"], sort=False)
-        sweep = pd.DataFrame(
-            {
-                "tasks done": jobs["status"].agg(lambda s: float(s.str.startswith("done").sum())),
-                "tasks": jobs.size().astype(float),
-                "core-hours": jobs["seconds"].sum() / 3600,
-            }
-        )
-        out = out.merge(sweep.rename_axis(["notebook", "domain"]).reset_index(), on=["notebook", "domain"], how="left")
+    sweep = report.sweep_jobs(Path(base))
+    if sweep is not None:
+        out = out.merge(sweep.rename(columns={"job": "domain"}), on=["notebook", "domain"], how="left")
     return out
 
 
@@ -112,7 +101,7 @@ def paper_scale_markdown(table: pd.DataFrame, done: pd.DataFrame) -> str:
         where = f"; results for {', '.join(written)} in outputs/paper/REPORT.md" if written else ""
         lines.append(f"- **{notebook}** (paper preset): not complete: {progress}{where}.")
     if complete:
-        lines += ["**In short.** " + report.summary_sentences(table[table["notebook"].isin(complete)])]
+        lines += ["**In short.** " + report.summary_counts(table[table["notebook"].isin(complete)])]
     if "core-hours" in done and done["core-hours"].notna().any():
         lines += [
             "",

@@ -353,6 +353,20 @@ def summary_sentences(table: pd.DataFrame) -> str:
     )
 
 
+def summary_counts(table: pd.DataFrame) -> str:
+    """``summary_sentences`` as counts: how many of the paper's claims, by domain and in their primary
+    scope, reproduce, do not, and cannot be told (for the README; REPORT.md names each)."""
+    rows = primary(table)
+    verdicts = rows.loc[rows["rule"] == "bootstrap", "verdict"]
+    n = verdicts.value_counts()
+    cannot = sum(n.get(v, 0) for v in ("undecided", "confounded", "not testable"))
+    return (
+        f"Of {len(verdicts)} verdicts (a claim on a domain, in its primary scope), {n.get('holds', 0)} reproduce the "
+        f"paper, {n.get('contradicted', 0)} do not, {n.get('equivalent', 0)} are equal within the claim's margin, and "
+        f"{cannot} cannot be told at this preset."
+    )
+
+
 def headline_markdown(table: pd.DataFrame, preset: str) -> str:
     """The headlines as a markdown list, one line per notebook."""
     marks = {
@@ -400,10 +414,28 @@ def timings(base: Path) -> pd.DataFrame:
     return pd.read_csv(path, keep_default_na=False)  # job "" (a notebook with one job) stays "", not NaN
 
 
+SWEEP_TABLE = Path("sweep") / "tasks.csv"  # `paperlib sweep`'s status of every task of a preset
+
+
+def sweep_jobs(base: Path) -> pd.DataFrame | None:
+    """Per job of the preset under ``base`` (its notebook, its domain or ""), from the status table of the
+    sweep that computed it (``base``/sweep/tasks.csv): its tasks done, its tasks, and the core-hours the
+    finished ones took (each task's own seconds on its worker). None where no sweep ran."""
+    path = Path(base) / SWEEP_TABLE
+    if not path.exists():
+        return None
+    tasks = pd.read_csv(path, keep_default_na=False)  # job "" (a notebook with one job) stays "", not NaN
+    done = tasks["status"].str.startswith("done")
+    tasks = tasks.assign(done=done.astype(float), seconds=pd.to_numeric(tasks["seconds"].where(done)))
+    jobs = tasks.groupby(["notebook", "job"], sort=False)
+    counts = {"tasks done": jobs["done"].sum(), "tasks": jobs.size().astype(float)}
+    return pd.DataFrame({**counts, "core-hours": jobs["seconds"].sum() / 3600}).reset_index()
+
+
 def run_times(notebook: str, root: Path | None = None) -> pd.DataFrame:
     """How long the committed runs of ``notebook`` took, per preset and job: the wall minutes and workers
     `paperlib reproduce` recorded in outputs/<preset>/timings.csv and, where `paperlib sweep` computed the
-    preset, how many of the job's tasks are done and the core-hours they took (outputs/<preset>/sweep/tasks.csv)."""
+    preset, how many of the job's tasks are done and the core-hours they took (``sweep_jobs``)."""
     from ..config import repo_root
 
     outputs = (root or repo_root()) / "outputs"
@@ -411,20 +443,13 @@ def run_times(notebook: str, root: Path | None = None) -> pd.DataFrame:
     for preset in PRESETS:
         for r in timings(outputs / preset).query("notebook == @notebook").itertuples():
             rows.append({"preset": preset, "job": r.job, "wall minutes": r.seconds / 60, "workers": r.workers})
-        tasks = outputs / preset / "sweep" / "tasks.csv"
-        if tasks.exists():
-            t = pd.read_csv(tasks, keep_default_na=False).query("notebook == @notebook")
-            for job, g in t.groupby("job", sort=False):
-                done = g["status"].str.startswith("done")
-                if done.any():
-                    rows.append(
-                        {
-                            "preset": preset,
-                            "job": job,
-                            "sweep tasks done": f"{done.sum()} of {len(g)}",
-                            "sweep core-hours": pd.to_numeric(g.loc[done, "seconds"]).sum() / 3600,
-                        }
-                    )
+        swept = sweep_jobs(outputs / preset)
+        for r in swept.to_dict("records") if swept is not None else ():
+            if r["notebook"] == notebook and r["tasks done"] > 0:
+                done = f"{r['tasks done']:.0f} of {r['tasks']:.0f}"
+                rows.append(
+                    {"preset": preset, "job": r["job"], "sweep tasks done": done, "sweep core-hours": r["core-hours"]}
+                )
     out = pd.DataFrame(
         rows, columns=["preset", "job", "wall minutes", "workers", "sweep tasks done", "sweep core-hours"]
     )

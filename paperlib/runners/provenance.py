@@ -9,6 +9,7 @@ from typing import Any
 import pandas as pd
 
 from ..config import repo_root
+from ..evidence.report import sweep_jobs
 from ..util import provenance as run_record
 from ..util.provenance import changed_files
 from ..util.results import read_meta
@@ -148,11 +149,11 @@ def computed(base: Path) -> dict[str, Any]:
         dates.append(record.get("finished_utc"))
         pythons.add(record.get("python"))
     seconds, swept = 0.0, set()
-    if (base / "sweep" / "tasks.csv").exists():
-        tasks = pd.read_csv(base / "sweep" / "tasks.csv", keep_default_na=False)
-        done = tasks[tasks["status"].str.startswith("done")]
-        seconds += float(pd.to_numeric(done["seconds"]).sum())
-        swept = set(zip(done["notebook"], done["job"]))
+    jobs = sweep_jobs(base)
+    if jobs is not None:
+        jobs = jobs[jobs["tasks done"] > 0]
+        seconds += float(jobs["core-hours"].sum()) * 3600
+        swept = set(zip(jobs["notebook"], jobs["job"]))
     if (base / "timings.csv").exists():  # the runs no sweep task of the table counts already
         times = pd.read_csv(base / "timings.csv", keep_default_na=False)
         seconds += float(

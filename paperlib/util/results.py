@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
 from .. import __version__
+from ..config import repo_root
 
 
 @contextmanager
@@ -51,10 +52,12 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
 
 
 def metadata(params: Mapping[str, Any] | None = None, **extra: Any) -> dict[str, Any]:
-    """What made a result: parameters, package versions, time and machine."""
+    """What made a result: parameters (a path inside the checkout relative to it: a result names
+    repository paths, never the machine's), package versions, time and machine."""
     import numpy
     import torch
 
+    checkout = f"{repo_root()}{os.sep}"
     meta = {
         "paperlib_version": __version__,
         "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -62,7 +65,7 @@ def metadata(params: Mapping[str, Any] | None = None, **extra: Any) -> dict[str,
         "torch": torch.__version__,
         "numpy": numpy.__version__,
         "machine": platform.machine(),
-        "params": dict(params or {}),
+        "params": {k: v.removeprefix(checkout) if isinstance(v, str) else v for k, v in (params or {}).items()},
     }
     meta.update(extra)
     return meta
