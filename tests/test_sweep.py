@@ -407,6 +407,15 @@ def test_a_failed_block_keeps_its_traceback_and_leaves_no_folder(tmp_path):
     assert not task_dir(tmp_path, bad.name).exists() and not list((tmp_path / "sweep" / "tasks").glob(".*"))
 
 
+def test_a_worker_refuses_a_block_whose_engine_changed_after_it_imported_it(tmp_path, monkeypatch):
+    block = next(t for t in build_tasks("smoke", ["01_accuracy"], ["CartPole-v1"]) if t.kind == "block")
+    imported = {**sweep.engine_version(block.notebook, block=True), "sources": "0123456789abcdef"}
+    monkeypatch.setitem(sweep._LOADED, block.notebook, imported)  # what this process ran its first block with
+    with pytest.raises(sweep.TaskFailed, match="changed on disk after this process imported it"):
+        sweep.execute_task(block, str(tmp_path))
+    assert not task_dir(tmp_path, block.name).exists()
+
+
 def test_bad_input_fails_fast_with_the_parameter_named(tmp_path, capsys):
     common = ["sweep", "--preset", "smoke", "--only", "00_theory", "--output-dir", str(tmp_path)]
     start = time.perf_counter()
