@@ -256,15 +256,17 @@ def test_the_paper_check_merges_again_and_finds_a_changed_table(smoke_sweep, das
     assert all(t.notebook != "02_planning" for t in kept)
 
 
-def test_a_finished_block_run_again_by_todays_engine_writes_the_same_bytes(smoke_sweep, capsys):
+@pytest.mark.parametrize("notebook", ["01_accuracy", "02_planning"])
+def test_a_finished_block_run_again_by_todays_engine_writes_the_same_bytes(notebook, smoke_sweep, capsys):
     """`make paper-check REEXECUTE=...`: a committed block run again in a scratch folder, its raw tables
-    compared byte for byte with the committed ones, the CPU kinds named."""
+    compared byte for byte with the committed ones (02's timings.csv but for its measured seconds), the CPU
+    kinds named."""
     from paperlib.runners.remerge import reexecute, reexecution_text
 
     base, tasks, _ = smoke_sweep
-    block = next(t for t in tasks if t.kind == "block" and t.notebook == "01_accuracy")
+    block = next(t for t in tasks if t.kind == "block" and t.notebook == notebook)
     result = reexecute(block, base)
-    assert result["tables"] and all(result["tables"].values())
+    assert set(result["tables"]) == set(block.tables) and all(result["tables"].values())
     assert result["engine"][0] == result["engine"][1] and result["cpu"][0] == result["cpu"][1]
     assert "on the CPU kind that computed it" in reexecution_text(result)
 

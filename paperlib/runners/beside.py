@@ -11,8 +11,8 @@ from ..config import NotebookSpec
 from ..domains import CONTROL_ENV_IDS
 from ..evidence import report
 from ..evidence.progress import DOMAIN_NOTEBOOKS
+from .publish import PAGE, preset_claims
 
-PAGE = "BESIDE_THE_PAPER.md"  # under outputs/, written by `paperlib headlines`
 KINDS = {
     "correction": "a correction of the paper",
     "silent": "a choice where the paper is silent",
@@ -259,8 +259,6 @@ def _figure_section(fig: PaperFigure, outputs: Path, claims: dict[str, pd.DataFr
 def markdown(outputs: Path) -> str:
     """The page: per paper figure its caption, its sentences, our figures at the paper preset (the quick one
     where the paper preset has not been run) and the verdicts of its claims; then every departure by kind."""
-    from .publish import preset_claims
-
     outputs = Path(outputs)
     claims = preset_claims(outputs)
     lines = [

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     import nbformat
 
 STAMP = "paperlib"  # the executed notebook's metadata key
+PAGE = "BESIDE_THE_PAPER.md"  # under outputs/: the paper beside the reproduction (`runners.beside`)
 
 
 def _imported(tree: ast.AST, package: tuple[str, ...]) -> set[tuple[str, ...]]:
@@ -275,8 +276,6 @@ def _beside_page(outputs: Path, site: Path) -> Path | None:
     import shutil
 
     import mistune
-
-    from .beside import PAGE
 
     source = outputs / PAGE
     if not source.exists():

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import io
 import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Sequence
+
+import pandas as pd
 
 from ..config import repo_root
 from ..util.provenance import cpu_kind
@@ -66,9 +69,10 @@ def remerge(tasks: Sequence[Task], base: Path, tables: Sequence[Path], client: A
 
 def reexecute(task: Task, base: Path) -> dict[str, Any]:
     """Run a committed block again with today's engine in a scratch folder and compare each raw table it
-    writes with the committed one, byte for byte (decompressed). Returns the block's name, each table's
-    verdict, the CPU kinds (the recorded one, this machine's), the engine hashes and the seconds it took.
-    Bits are comparable only on the CPU kind that computed them: another may round differently."""
+    writes with the committed one, byte for byte (decompressed; a table's measured ``seconds`` column, a
+    wall time, left out). Returns the block's name, each table's verdict, the CPU kinds (the recorded
+    one, this machine's), the engine hashes and the seconds it took. Bits are comparable only on the CPU
+    kind that computed them: another may round differently."""
     import lzma
 
     recorded = task_record(base, task.name)
@@ -78,7 +82,8 @@ def reexecute(task: Task, base: Path) -> dict[str, Any]:
         for written in task.tables:
             name = written + PACKED
             again = lzma.decompress((task_dir(Path(tmp), task.name) / name).read_bytes())
-            tables[written] = again == lzma.decompress((task_dir(base, task.name) / name).read_bytes())
+            then = lzma.decompress((task_dir(base, task.name) / name).read_bytes())
+            tables[written] = _computed(again) == _computed(then)
     return {
         "block": task.name,
         "tables": tables,
@@ -86,6 +91,12 @@ def reexecute(task: Task, base: Path) -> dict[str, Any]:
         "engine": (recorded["engine"]["sources"], record["engine"]["sources"]),
         "seconds": record["seconds"],
     }
+
+
+def _computed(raw: bytes) -> bytes:
+    """A raw table's bytes without its measured ``seconds`` column, if it has one (02's timings.csv)."""
+    table = pd.read_csv(io.BytesIO(raw))
+    return table.drop(columns="seconds").to_csv(index=False).encode() if "seconds" in table else raw
 
 
 def reexecution_text(result: dict[str, Any]) -> str:
