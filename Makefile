@@ -8,10 +8,14 @@ STAMP  := $(VENV)/.paperlib-installed
 
 .PHONY: reproduce test lint docs benchmark paper-check clean-venv
 
+# pip compiles the packages' bytecode one file at a time: here compileall does it on every core instead
+# (torch's own test helpers, in Python 3.12's syntax, are never imported and left out).
 $(STAMP): environment.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r environment.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-compile -r environment.txt
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps -e .
+	$(BIN)/python -m compileall -q -j 0 -x 'torch/testing/_internal/' \
+		"$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')"
 	touch $(STAMP)
 
 reproduce: $(STAMP)
@@ -29,8 +33,11 @@ lint: $(STAMP)
 # The linter first, then the tests (they run every notebook once at the smoke preset under papermill,
 # fixtures in tests/conftest.py) and nbval over 00_theory, the notebook whose stored outputs are checked:
 # on TEST_WORKERS processes (pytest-xdist; the tests of one shared fixture on one), one thread each.
+# The package's bytecode is written first: where PYTHONDONTWRITEBYTECODE is set (as on these machines),
+# every kernel, worker and command the tests start would compile it again.
 TEST_WORKERS ?= 2
 test: lint
+	$(BIN)/python -m compileall -q paperlib tests
 	PAPERLIB_PRESET=smoke MPLBACKEND=Agg OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(BIN)/python -m pytest tests \
 		notebooks/00_theory.ipynb --nbval-lax --nbval-current-env -p no:randomly -q --durations=15 \
 		-n $(TEST_WORKERS) --dist loadgroup

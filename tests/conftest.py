@@ -33,7 +33,8 @@ def _output_root(tmp_path, monkeypatch):
 
 
 def run_notebook(name: str, tmp_path, **parameters):
-    """Execute notebooks/<name>.ipynb with papermill at the smoke preset into tmp_path."""
+    """Execute notebooks/<name>.ipynb with papermill at the smoke preset into tmp_path (its results in
+    ``tmp_path/<name>`` unless ``output_dir`` is given; None: the notebook's own default)."""
     import papermill
 
     from paperlib.config import notebooks_dir
@@ -68,11 +69,15 @@ def smoke_reproduce(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def accuracy_run(tmp_path_factory):
-    """01_accuracy at the smoke preset in one process with its defaults, as a run in Jupyter makes it: Cart Pole,
-    whose smoke preset compares both targets."""
+    """01_accuracy at the smoke preset in one process as a run in Jupyter makes it: its defaults (Cart Pole,
+    whose smoke preset compares both targets) and no output_dir, so its results go under the output root's
+    ``local/`` (``<root>/outputs/local/smoke/01_accuracy/CartPole-v1``, returned)."""
+    root = tmp_path_factory.mktemp("accuracy")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MPLBACKEND", "Agg")
-        return run_notebook("01_accuracy", tmp_path_factory.mktemp("accuracy"))
+        mp.setenv("PAPERLIB_OUTPUT_ROOT", str(root / "outputs"))
+        run_notebook("01_accuracy", root, output_dir=None)
+    return root / "outputs" / "local" / "smoke" / "01_accuracy" / "CartPole-v1"
 
 
 @pytest.fixture(scope="session")

@@ -4,10 +4,8 @@ import copy
 from dataclasses import replace
 
 import pandas as pd
-import papermill
 import pytest
 import torch
-from conftest import run_notebook
 
 from paperlib.config import APPENDIX, ParameterError
 from paperlib.control.experiments import SPEC, AccuracyConfig, AccuracyExperiment, run_accuracy
@@ -59,10 +57,11 @@ def test_explicit_parameters_override_the_preset():
     assert p.runs == 7 and p.episodes == SPEC.presets["smoke"]["episodes"]
 
 
-def test_notebook_fails_fast_on_a_bad_parameter(tmp_path):
-    with pytest.raises(papermill.PapermillExecutionError, match="ParameterError"):
-        run_notebook("01_accuracy", tmp_path, env_id="Pong-v5")
-    assert not (tmp_path / "01_accuracy" / "accuracy.csv").exists()
+def test_a_run_without_output_dir_leaves_the_presets_folder_alone(accuracy_run):
+    """Jupyter's run (no output_dir) writes under outputs/local/, never the preset's own folder."""
+    outputs = accuracy_run.parents[3]
+    assert (accuracy_run / "auc_runs.csv").exists() and accuracy_run.parents[2] == outputs / "local"
+    assert [p.name for p in outputs.iterdir() if p.is_dir() and p.name != "cache"] == ["local"]
 
 
 def test_notebook_writes_accuracy_csv(accuracy_run):

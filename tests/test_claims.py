@@ -237,17 +237,14 @@ DATASETS = 200
 
 @pytest.mark.parametrize(
     "runs,horizons,domains",
-    [
-        (10, QUICK_HORIZONS, ("CartPole-v1", "Acrobot-v1")),
-        (50, PAPER_HORIZONS, ("CartPole-v1", "Acrobot-v1")),
-        (10, PAPER_HORIZONS, ("CartPole-v1",)),
-        (50, QUICK_HORIZONS, ("CartPole-v1",)),
-    ],
+    [(10, QUICK_HORIZONS, ("CartPole-v1", "Acrobot-v1")), (50, PAPER_HORIZONS, ("CartPole-v1", "Acrobot-v1"))],
+    ids=["quick", "paper"],
 )
 def test_planning_rules_rarely_decide_when_there_is_no_effect(runs, horizons, domains):
     """With no effect anywhere, each planning claim gives a verdict (holds or contradicted) in at most
     about 5% of simulated data sets (the 95% rule: 2.5% on each side for a plain difference; less where a
-    best learner is chosen). 2,000 resamples per interval instead of the claims' 9,999, for time."""
+    best learner is chosen), at the runs and horizons of the two presets whose verdicts are reported.
+    2,000 resamples per interval instead of the claims' 9,999, for time."""
     rng = np.random.default_rng(runs + len(horizons))
     decided: dict[tuple[str, str], int] = {}
     for _ in range(DATASETS):

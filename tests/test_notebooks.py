@@ -77,6 +77,9 @@ def test_cli_reproduce_keeps_to_the_domains_asked_for(monkeypatch):
 
 
 def test_a_failed_notebook_is_reported_as_its_cell_and_error(tmp_path, capsys):
+    """A bad parameter fails in the kernel before any work (each notebook's second code cell resolves its
+    parameters: test_notebook_is_clean_and_parameterised; each spec's errors: the notebooks' own tests),
+    reported as its cell and error."""
     from paperlib.runners.execution import NotebookFailed, run_notebook, specs_by_name
 
     spec = specs_by_name(["02_planning"])[0]
@@ -85,6 +88,7 @@ def test_a_failed_notebook_is_reported_as_its_cell_and_error(tmp_path, capsys):
     err = failed.value
     assert err.ename == "ParameterError" and "'bootstrap'" in err.evalue and err.cell is not None
     assert Path(err.path).exists() and str(tmp_path) in str(err) and "Traceback" not in str(err)
+    assert not list(tmp_path.glob("*.csv")), "a table was written before the parameters were checked"
 
 
 def test_cli_reproduce_runs_notebooks_in_parallel_then_the_report(smoke_reproduce, tmp_path):
@@ -219,22 +223,6 @@ def test_every_runner_puts_a_domain_in_one_folder(spec, tmp_path, monkeypatch):
     for task in sweep.build_tasks("quick", [spec.name], None, 10):
         if task.kind != "block":
             assert task.output_dir(tmp_path / "quick").parent in (tmp_path / "quick", tmp_path / "quick" / spec.name)
-
-
-def test_a_run_without_output_dir_leaves_the_presets_folder_alone(tmp_path, monkeypatch):
-    import papermill
-
-    monkeypatch.setenv("PAPERLIB_OUTPUT_ROOT", str(tmp_path / "outputs"))
-    papermill.execute_notebook(
-        str(notebooks_dir() / "00_theory.ipynb"),
-        str(tmp_path / "00_theory.ipynb"),
-        parameters={"preset": "smoke"},
-        kernel_name="python3",
-        progress_bar=False,
-        cwd=str(tmp_path),
-    )
-    assert (tmp_path / "outputs" / "local" / "smoke" / "00_theory" / "composition_summary.csv").exists()
-    assert not (tmp_path / "outputs" / "smoke").exists()
 
 
 def test_the_report_refuses_a_domain_written_twice(tmp_path):

@@ -5,10 +5,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
-import papermill
 import pytest
 import torch
-from conftest import run_notebook
 
 from paperlib.config import APPENDIX, ParameterError
 from paperlib.control.agent import MeanActorCritic
@@ -547,12 +545,6 @@ def test_config_checks_its_horizons():
         PlanningConfig(critic="model_free", horizons=(3,))
     with pytest.raises(ParameterError, match="'horizons'"):
         PlanningConfig(critic="one_step", horizons=(0,))
-
-
-def test_notebook_fails_fast_on_a_bad_parameter(tmp_path):
-    with pytest.raises(papermill.PapermillExecutionError, match="ParameterError"):
-        run_notebook("02_planning", tmp_path, bootstrap="gamma")
-    assert not (tmp_path / "02_planning" / "planning.csv").exists()
 
 
 def test_notebook_writes_planning_csv(planning_run):

@@ -71,34 +71,20 @@ def test_a_changed_preset_is_reported_against_the_committed_results():
 
 
 def test_the_runners_write_the_same_tables(accuracy_run, tmp_path):
-    """Jupyter's defaults (``accuracy_run``: preset only), papermill's own CLI with the domain, and
-    `paperlib reproduce` give byte-identical CSVs (the sweep against the same run: tests/test_sweep.py)."""
+    """Jupyter's defaults (``accuracy_run``: preset only) and papermill's own CLI with the domain, as the README
+    gives it, write byte-identical CSVs. `paperlib reproduce` resolves the same parameters
+    (test_papermill_with_a_domain_gets_what_reproduce_gives_it) and starts its notebooks as the smoke
+    reproduction does (test_notebooks.py); the sweep against the same run: tests/test_sweep.py."""
     cli = tmp_path / "papermill"
     nb = repo_root() / "notebooks" / "01_accuracy.ipynb"
     command = [sys.executable, "-m", "papermill", str(nb), str(tmp_path / "out.ipynb"), "-k", "python3"]
-    command += [
-        "-p",
-        "preset",
-        "smoke",
-        "-p",
-        "env_id",
-        "CartPole-v1",
-        "-p",
-        "output_dir",
-        str(cli),
-        "--no-progress-bar",
-    ]
-    subprocess.run(command, check=True, capture_output=True, cwd=tmp_path)
-    root = tmp_path / "reproduce"
-    args = ["reproduce", "--preset", "smoke", "--only", "01_accuracy", "--env-ids", "CartPole-v1"]
-    assert main([*args, "--output-dir", str(root), "--quiet", "--workers", "1"]) == 0
-    reproduced = root / "smoke" / "01_accuracy" / "CartPole-v1"
+    command += ["-p", "preset", "smoke", "-p", "env_id", "CartPole-v1", "-p", "output_dir", str(cli)]
+    subprocess.run([*command, "--no-progress-bar"], check=True, capture_output=True, cwd=tmp_path)
     names = sorted(p.name for p in accuracy_run.glob("*.csv"))
     assert "accuracy_absolute.csv" in names and "auc_runs.csv" in names
-    for folder in (cli, reproduced):
-        assert sorted(p.name for p in folder.glob("*.csv")) == names
-        for name in names:
-            assert (folder / name).read_bytes() == (accuracy_run / name).read_bytes(), (folder, name)
+    assert sorted(p.name for p in cli.glob("*.csv")) == names
+    for name in names:
+        assert (cli / name).read_bytes() == (accuracy_run / name).read_bytes(), name
 
 
 def test_readme_reproduces_a_committed_table():

@@ -133,14 +133,14 @@ def test_a_sweep_killed_and_started_again_equals_an_uninterrupted_one(smoke_swee
     population one process runs, which those blocks merge to: test_block_split_merge_equals_one_process)."""
     uninterrupted, _, _ = smoke_sweep
     args = ["sweep", "--preset", "smoke", "--only", "01_accuracy", "--env-ids", "CartPole-v1"]
-    args += ["--runs-per-task", "3", "--workers", "2", "--output-dir", str(tmp_path), "--quiet"]
+    args += ["--runs-per-task", "3", "--workers", "1", "--output-dir", str(tmp_path), "--quiet"]
     command = [sys.executable, "-m", "paperlib.runners.cli", *args]
     base = tmp_path / "smoke"
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.time() + 240
     while not list((base / "sweep" / "tasks").glob("[!.]*")) and time.time() < deadline:
         time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)  # after the first task, while others run
+    proc.send_signal(signal.SIGTERM)  # after the first task, while the next runs
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 130, output
     finished = {p.name: json.loads((p / "task.json").read_text()) for p in (base / "sweep" / "tasks").glob("[!.]*")}

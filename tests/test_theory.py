@@ -201,19 +201,6 @@ def test_notebook_under_papermill_writes_its_tables(smoke_reproduce):
         assert (out / f"{name}.png").stat().st_size > 0 and (out / f"{name}.pdf").exists()
 
 
-def test_notebook_fails_fast_on_a_bad_parameter(tmp_path):
-    papermill = pytest.importorskip("papermill")
-    with pytest.raises(papermill.PapermillExecutionError, match="max_horizon"):
-        papermill.execute_notebook(
-            str(theory.SPEC.path),
-            str(tmp_path / "bad.ipynb"),
-            parameters={"preset": "smoke", "output_dir": str(tmp_path), "max_horizon": 0},
-            kernel_name="python3",
-            progress_bar=False,
-        )
-    assert not (tmp_path / "composition_gap.csv").exists()
-
-
 def test_committed_notebook_is_clean_and_has_checked_outputs():
     import nbformat
 

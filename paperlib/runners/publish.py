@@ -7,6 +7,7 @@ import hashlib
 import html
 import json
 import re
+from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
@@ -71,8 +72,15 @@ def _closure(names: set[tuple[str, ...]], package: Path) -> list[Path]:
                     if path.is_file() and path not in seen:
                         seen.add(path)
                         parts = ("paperlib", *path.relative_to(package).with_suffix("").parts)
-                        todo.append(_imported(ast.parse(path.read_text()), parts[:-1]))  # its package
+                        todo.append(_module_imports(path.read_text(), parts[:-1]))  # its package
     return sorted(seen)
+
+
+@lru_cache(maxsize=None)
+def _module_imports(source: str, package: tuple[str, ...]) -> frozenset[tuple[str, ...]]:
+    """``_imported`` of a module's source, parsed once per process for each text it has had: a
+    provenance table or a sweep asks for the same closures many times."""
+    return frozenset(_imported(ast.parse(source), package))
 
 
 def source_stamp(notebook: Path, root: Path | None = None, figures: bool = True) -> str:
