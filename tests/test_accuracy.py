@@ -61,7 +61,7 @@ def test_a_run_without_output_dir_leaves_the_presets_folder_alone(accuracy_run):
     """Jupyter's run (no output_dir) writes under outputs/local/, never the preset's own folder."""
     outputs = accuracy_run.parents[3]
     assert (accuracy_run / "auc_runs.csv").exists() and accuracy_run.parents[2] == outputs / "local"
-    assert [p.name for p in outputs.iterdir() if p.is_dir() and p.name != "cache"] == ["local"]
+    assert [p.name for p in outputs.iterdir()] == ["local"]
 
 
 def test_notebook_writes_accuracy_csv(accuracy_run):
