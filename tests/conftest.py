@@ -33,8 +33,7 @@ def _output_root(tmp_path, monkeypatch):
 
 
 def run_notebook(name: str, tmp_path, **parameters):
-    """Execute notebooks/<name>.ipynb with papermill at the smoke preset into tmp_path (its results in
-    ``tmp_path/<name>`` unless ``output_dir`` is given; None: the notebook's own default)."""
+    """Execute notebooks/<name>.ipynb with papermill at the smoke preset into tmp_path."""
     import papermill
 
     from paperlib.config import notebooks_dir
@@ -69,14 +68,21 @@ def smoke_reproduce(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def accuracy_run(tmp_path_factory):
-    """01_accuracy at the smoke preset in one process as a run in Jupyter makes it: its defaults (Cart Pole,
-    whose smoke preset compares both targets) and no output_dir, so its results go under the output root's
-    ``local/`` (``<root>/outputs/local/smoke/01_accuracy/CartPole-v1``, returned)."""
+    """01_accuracy at the smoke preset in one process, started with papermill's own command as the README
+    gives it (``-p env_id CartPole-v1``: Cart Pole, whose smoke preset compares both targets) and without
+    an output_dir, as a run in Jupyter makes it: its results go under the output root's ``local/``
+    (``<root>/outputs/local/smoke/01_accuracy/CartPole-v1``, returned)."""
+    import os
+    import subprocess
+    import sys
+
+    from paperlib.config import notebooks_dir
+
     root = tmp_path_factory.mktemp("accuracy")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("MPLBACKEND", "Agg")
-        mp.setenv("PAPERLIB_OUTPUT_ROOT", str(root / "outputs"))
-        run_notebook("01_accuracy", root, output_dir=None)
+    command = [sys.executable, "-m", "papermill", str(notebooks_dir() / "01_accuracy.ipynb"), "01_accuracy.ipynb"]
+    command += ["-k", "python3", "-p", "preset", "smoke", "-p", "env_id", "CartPole-v1", "--no-progress-bar"]
+    env = {**os.environ, "MPLBACKEND": "Agg", "PAPERLIB_OUTPUT_ROOT": str(root / "outputs")}
+    subprocess.run(command, check=True, capture_output=True, cwd=root, env=env)
     return root / "outputs" / "local" / "smoke" / "01_accuracy" / "CartPole-v1"
 
 

@@ -1,10 +1,9 @@
 """A preset names one experiment: every runner resolves the same parameters for a (notebook, preset, domain),
-gives the same tables, and the committed results carry the parameters a preset gives them today."""
+and the committed results carry the parameters a preset gives them today (the tables the runners write:
+papermill's command against a sweep, tests/test_sweep.py)."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -68,23 +67,6 @@ def test_a_changed_preset_is_reported_against_the_committed_results():
         line.startswith("01_accuracy/Acrobot-v1/") and line.endswith("episodes recorded 50, preset gives 60")
         for line in drift
     ), drift
-
-
-def test_the_runners_write_the_same_tables(accuracy_run, tmp_path):
-    """Jupyter's defaults (``accuracy_run``: preset only) and papermill's own CLI with the domain, as the README
-    gives it, write byte-identical CSVs. `paperlib reproduce` resolves the same parameters
-    (test_papermill_with_a_domain_gets_what_reproduce_gives_it) and starts its notebooks as the smoke
-    reproduction does (test_notebooks.py); the sweep against the same run: tests/test_sweep.py."""
-    cli = tmp_path / "papermill"
-    nb = repo_root() / "notebooks" / "01_accuracy.ipynb"
-    command = [sys.executable, "-m", "papermill", str(nb), str(tmp_path / "out.ipynb"), "-k", "python3"]
-    command += ["-p", "preset", "smoke", "-p", "env_id", "CartPole-v1", "-p", "output_dir", str(cli)]
-    subprocess.run([*command, "--no-progress-bar"], check=True, capture_output=True, cwd=tmp_path)
-    names = sorted(p.name for p in accuracy_run.glob("*.csv"))
-    assert "accuracy_absolute.csv" in names and "auc_runs.csv" in names
-    assert sorted(p.name for p in cli.glob("*.csv")) == names
-    for name in names:
-        assert (cli / name).read_bytes() == (accuracy_run / name).read_bytes(), name
 
 
 def test_readme_reproduces_a_committed_table():
