@@ -15,7 +15,7 @@ from ..config import repo_root, results_dir
 from ..util import provenance
 from ..util.results import atomic_write
 
-# nbformat is imported where it is used: it loads jsonschema's format checkers (1.5 s), which a
+# nbformat is imported where it is used: it loads jsonschema's format checkers, slow to import, which a
 # notebook's kernel, importing this module through runners.provenance, never needs.
 if TYPE_CHECKING:
     import nbformat
